@@ -7,7 +7,10 @@
   scipy.integrate.solve_ivp(RK45) (the explicit dynamics of Eq. 1), and the ratio;
 * one backward-Euler dynamic step of 1 ms (dynamic mode): median.
 
-    PYTHONPATH=src/phrii_sim_node python bench/bench_core.py [--n 2000]
+    bash scripts/setup.sh && .venv/bin/python bench/bench_core.py [--n 2000]
+
+(run against the installed package, which carries the compiled kernel; from the source
+tree without it, the Python fast path is timed and the header says so)
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ from phrii_sim_node.estimator import Estimator
 from phrii_sim_node.model import compile_model
 from phrii_sim_node.network import load_network
 from phrii_sim_node.solvers import implicit_step, pack, simulate, solve_steady, unpack
+
+from phrii_sim_node import kernel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,7 +77,8 @@ def main() -> int:
         steps.append(time.perf_counter() - t0)
     step_med = float(np.median(steps))
 
-    print('phrii core benchmark (Maestro network, 16 DOF, 6 rigid constraints)')
+    path = 'compiled kernel' if kernel.available() else 'Python fast path (kernel not built)'
+    print(f'phrii core benchmark (Maestro network, 16 DOF, 6 rigid constraints; {path})')
     print(
         f'  warm-started steady state: median {med * 1e6:.0f} us, p99 {p99 * 1e6:.0f} us '
         f'(targets 200 / 500 us)'

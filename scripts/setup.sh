@@ -49,7 +49,7 @@ for pkg in phrii_sim_node phrii_indentation; do
   # Installed like colcon would (not editable: pip's editable mode skips the
   # data files that `ros2 run` and the ament index need), so any source change
   # triggers a reinstall of a few seconds.
-  h=$(cd "$d" && find . -path ./build -prune -o -name '*.egg-info' -prune -o -name __pycache__ -prune \
+  h=$(cd "$d" && find . -path ./build -prune -o -name '*.egg-info' -prune -o -name __pycache__ -prune -o -name '*.so' -prune \
       -o -type f -print | LC_ALL=C sort | xargs sha256sum | sha256sum | cut -d' ' -f1)
   if stale "$pkg" "$h" || [ ! -e "$VENV/share/ament_index/resource_index/packages/$pkg" ]; then
     say "installing $pkg"

@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = 'phrii_sim_node'
 # `ros2 run PACKAGE EXE` runs PREFIX/lib/PACKAGE/EXE. pip ignores
@@ -31,8 +31,16 @@ setup(
         # the shipped model networks and node parameters (repo-level config/)
         (f'share/{PACKAGE}/config', sorted(glob('../../config/*.yaml'))),
     ],
+    # the compiled Newton kernel: plain C on the CPython API, no numpy headers needed
+    ext_modules=[
+        Extension(
+            f'{PACKAGE}._kernel',
+            [f'{PACKAGE}/_kernel.c'],
+            extra_compile_args=['-O2', '-std=c99'],
+        )
+    ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='phrii developers',
     description='PHRII model core, live estimation node, design optimiser, gap workflow',
     license='Apache-2.0',

@@ -26,6 +26,8 @@ from scipy.integrate import BDF, DOP853, RK45, OdeSolver, Radau
 from .errors import SolverError
 from .fast import applies as fast_applies
 from .fast import evaluate_static
+from .kernel import applies as kernel_applies
+from .kernel import newton as kernel_newton
 from .model import Forces, Model, Prepared, contact_states, evaluate, friction_bound, prepare
 
 FloatArray = NDArray[np.float64]
@@ -33,6 +35,7 @@ FloatArray = NDArray[np.float64]
 
 #: use the fast quasi-static 2D element path (tested equal to model.evaluate)
 FAST_PATH = True
+KERNEL = True  # the compiled kernel where built (tests switch it off to compare)
 
 #: largest position change of one Newton iteration [m]
 MAX_STEP_M = 2e-3
@@ -324,6 +327,17 @@ def _newton(
     m = len(lam)
     M = model.mass
     use_fast = FAST_PATH and fast_applies(model)
+    if use_fast and KERNEL and kernel_applies(model):
+        done = kernel_newton(
+            model, prep, q, lam, hist.slip, hist.relax, factor, dyn, tol, max_iter, MAX_STEP_M
+        )
+        if done is not None:
+            q, lam, f, it, rmax = done
+            v = None if dyn is None else (q - dyn[0]) / dyn[2]
+            return Equilibrium(
+                q, lam, _update_history(model, f, hist, factor), f, it, rmax, prep.u, v, prep
+            )
+        # not converged in C: the Python path below repeats the solve and says why
 
     def residual(
         qq: FloatArray, ll: FloatArray, jac: bool
@@ -357,6 +371,9 @@ def _newton(
 
     r, A, f = residual(q, lam, True)
     norm = _res_norm(r, N)
+    if not math.isfinite(norm):
+        msg = 'steady-state Newton: non-finite residual at the start'
+        raise SolverError(msg)
     it = 0
     while norm > tol:
         if it >= max_iter:

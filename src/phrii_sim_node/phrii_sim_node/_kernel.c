@@ -1,0 +1,602 @@
+/*
+ * Compiled Newton kernel for the 2D PHRII network: the same equations as
+ * fast.evaluate_static and solvers._newton (forces, stiffness and damping
+ * matrices, rigid links as distance constraints with Lagrange multipliers, trust
+ * region and backtracking), in C so one warm-started solve costs microseconds
+ * instead of the Python loop's hundreds.
+ *
+ * No numpy C API: arrays arrive through the buffer protocol, laid out by
+ * phrii_sim_node.kernel (which also documents the layout). Tests check this
+ * kernel equal to the Python path (test/core/test_kernel.py).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    /* sizes */
+    long n, U, S, B, NF, NM, m;
+    long N, D; /* N = 2n dof, D = N + m */
+    /* int arrays */
+    const long long *site_node, *nx_off, *tx_off, *seg_i, *seg_j, *bush_i, *bush_j;
+    const long long *force_node, *mom_off, *mom_ids, *con_i, *con_j;
+    /* static doubles */
+    double w, blend, hardening, fsmooth, max_step;
+    const double *nx, *ndk, *tx, *tdk, *tk0, *mu, *km, *cn, *ct, *seg_c, *bush_k, *bush_c,
+        *bush_r0, *con_len, *mass;
+    /* per-call inputs */
+    const double *anchor, *normal, *tangent, *thick, *slip, *relax, *fac, *pre, *fast_len,
+        *seg_k, *force_vec, *tau, *q0, *v0;
+    double dt; /* > 0: backward-Euler dynamic step, else static */
+} Net;
+
+static inline void ramp(double u, double w, double *r, double *s) {
+    if (u <= -w) {
+        *r = 0.0;
+        *s = 0.0;
+    } else if (u >= w) {
+        *r = u;
+        *s = 1.0;
+    } else {
+        double t = (u + w) * 0.5 / w;
+        *r = w * t * t;
+        *s = t;
+    }
+}
+
+/* Forces F (N), K (N*N), optionally C (N*N) and per-site results at q (v: velocities or
+ * NULL). Mirrors fast.evaluate_static line by line. */
+static void evaluate(const Net *z, const double *P, const double *V, double *F, double *K,
+                     double *C, double *site, double *tension) {
+    const long N = z->N, U = z->U;
+    memset(F, 0, sizeof(double) * N);
+    memset(K, 0, sizeof(double) * N * N);
+    if (C) memset(C, 0, sizeof(double) * N * N);
+    const double w = z->w;
+    for (long u = 0; u < U; u++) {
+        long i = (long)z->site_node[u];
+        double nxv = z->normal[2 * u], nyv = z->normal[2 * u + 1];
+        double txv = z->tangent[2 * u], tyv = z->tangent[2 * u + 1];
+        double rx = P[2 * i] - z->anchor[2 * u];
+        double ry = P[2 * i + 1] - z->anchor[2 * u + 1];
+        double delta = -(nxv * rx + nyv * ry) + z->thick[u];
+        double f_el = 0.0, k_el = 0.0, r, s;
+        for (long j = z->nx_off[u]; j < z->nx_off[u + 1]; j++) {
+            ramp(delta - z->nx[j], w, &r, &s);
+            if (s == 0.0 && r == 0.0) break;
+            f_el += z->ndk[j] * r;
+            k_el += z->ndk[j] * s;
+        }
+        double km = z->km[u];
+        double fn_raw = f_el, kn = k_el, gr, gate;
+        ramp(delta, w, &gr, &gate);
+        if (km != 0.0) {
+            fn_raw += gate * km * (delta - z->relax[u]) * z->fac[u];
+            kn += gate * km * z->fac[u];
+        }
+        double vt = 0.0;
+        if (V) {
+            double vx = V[2 * i], vy = V[2 * i + 1];
+            fn_raw += gate * z->cn[u] * -(nxv * vx + nyv * vy);
+            vt = txv * vx + tyv * vy;
+        }
+        int on = fn_raw > 0.0;
+        double fn;
+        if (on) {
+            fn = fn_raw;
+        } else {
+            fn = 0.0;
+            kn = 0.0;
+        }
+        double ut = txv * rx + tyv * ry - z->slip[u];
+        double k0 = z->tk0[u];
+        double f_tr = k0 * ut, k_tr = k0;
+        for (long j = z->tx_off[u]; j < z->tx_off[u + 1]; j++) {
+            double ra, sa, rb, sb;
+            ramp(ut - z->tx[j], w, &ra, &sa);
+            ramp(-ut - z->tx[j], w, &rb, &sb);
+            f_tr += z->tdk[j] * (ra - rb);
+            k_tr += z->tdk[j] * (sa + sb);
+        }
+        double mu = z->mu[u], ft, s_x, s_a, mu_kn;
+        if (isfinite(mu)) {
+            double bnd = mu * fn;
+            double wf = z->blend * bnd + z->fsmooth;
+            double ua = f_tr - bnd, ub = -f_tr - bnd;
+            double ra, sa, rb, sb;
+            ramp(ua, wf, &ra, &sa);
+            ramp(ub, wf, &rb, &sb);
+            ft = f_tr - ra + rb;
+            double dwa = fabs(ua) < wf ? (ua + wf) / (2 * wf) - (ua + wf) * (ua + wf) / (4 * wf * wf)
+                                       : 0.0;
+            double dwb = fabs(ub) < wf ? (ub + wf) / (2 * wf) - (ub + wf) * (ub + wf) / (4 * wf * wf)
+                                       : 0.0;
+            s_x = 1.0 - sa - sb;
+            s_a = sa - sb - z->blend * (dwa - dwb);
+            ft += z->hardening * (f_tr - ft);
+            s_x += z->hardening * (1.0 - s_x);
+            s_a *= 1.0 - z->hardening;
+            mu_kn = mu * kn;
+        } else {
+            ft = f_tr;
+            s_x = 1.0;
+            s_a = 0.0;
+            mu_kn = 0.0;
+        }
+        if (V) ft += z->ct[u] * vt;
+        F[2 * i] += fn * nxv - ft * txv;
+        F[2 * i + 1] += fn * nyv - ft * tyv;
+        double kt = s_x * k_tr, c = s_a * mu_kn;
+        long a = 2 * i, b = 2 * i + 1;
+        K[a * N + a] += -kn * nxv * nxv - kt * txv * txv + c * txv * nxv;
+        K[a * N + b] += -kn * nxv * nyv - kt * txv * tyv + c * txv * nyv;
+        K[b * N + a] += -kn * nyv * nxv - kt * tyv * txv + c * tyv * nxv;
+        K[b * N + b] += -kn * nyv * nyv - kt * tyv * tyv + c * tyv * nyv;
+        site[5 * u] = delta;
+        site[5 * u + 1] = fn;
+        site[5 * u + 2] = ft;
+        site[5 * u + 3] = f_tr;
+        site[5 * u + 4] = ut;
+        if (C) {
+            double cg = on ? gate * z->cn[u] : 0.0, ctu = z->ct[u];
+            C[a * N + a] += -cg * nxv * nxv - ctu * txv * txv;
+            C[a * N + b] += -cg * nxv * nyv - ctu * txv * tyv;
+            C[b * N + a] += -cg * nyv * nxv - ctu * tyv * txv;
+            C[b * N + b] += -cg * nyv * nyv - ctu * tyv * tyv;
+        }
+    }
+
+    for (long s_ = 0; s_ < z->S; s_++) {
+        long i = (long)z->seg_i[s_], j = (long)z->seg_j[s_];
+        double dx = P[2 * j] - P[2 * i], dy = P[2 * j + 1] - P[2 * i + 1];
+        double ln = sqrt(dx * dx + dy * dy);
+        double ex = dx / ln, ey = dy / ln;
+        double k = z->seg_k[s_];
+        double t_raw = z->pre[s_] + k * (ln - z->fast_len[s_]);
+        if (V) {
+            double dvx = V[2 * j] - V[2 * i], dvy = V[2 * j + 1] - V[2 * i + 1];
+            t_raw += z->seg_c[s_] * (dvx * ex + dvy * ey);
+        }
+        double t, slope;
+        ramp(t_raw, z->fsmooth, &t, &slope);
+        tension[s_] = t;
+        F[2 * i] += t * ex;
+        F[2 * i + 1] += t * ey;
+        F[2 * j] -= t * ex;
+        F[2 * j + 1] -= t * ey;
+        double a1 = slope * k, a2 = t / ln;
+        double kxx = a1 * ex * ex + a2 * (1.0 - ex * ex);
+        double kxy = a1 * ex * ey - a2 * ex * ey;
+        double kyy = a1 * ey * ey + a2 * (1.0 - ey * ey);
+        const long rr[4] = {i, i, j, j}, cc[4] = {i, j, i, j};
+        const double sg[4] = {-1.0, 1.0, 1.0, -1.0};
+        for (int e = 0; e < 4; e++) {
+            long r = rr[e], c_ = cc[e];
+            double sign = sg[e];
+            K[(2 * r) * N + (2 * c_)] += sign * kxx;
+            K[(2 * r) * N + (2 * c_ + 1)] += sign * kxy;
+            K[(2 * r + 1) * N + (2 * c_)] += sign * kxy;
+            K[(2 * r + 1) * N + (2 * c_ + 1)] += sign * kyy;
+            if (C) {
+                double cs = sign * slope * z->seg_c[s_];
+                C[(2 * r) * N + (2 * c_)] += cs * ex * ex;
+                C[(2 * r) * N + (2 * c_ + 1)] += cs * ex * ey;
+                C[(2 * r + 1) * N + (2 * c_)] += cs * ex * ey;
+                C[(2 * r + 1) * N + (2 * c_ + 1)] += cs * ey * ey;
+            }
+        }
+    }
+
+    for (long b_ = 0; b_ < z->B; b_++) {
+        long i = (long)z->bush_i[b_], j = (long)z->bush_j[b_];
+        double k = z->bush_k[b_], cb = z->bush_c[b_];
+        double fx = k * (P[2 * j] - P[2 * i] - z->bush_r0[2 * b_]);
+        double fy = k * (P[2 * j + 1] - P[2 * i + 1] - z->bush_r0[2 * b_ + 1]);
+        if (V) {
+            fx += cb * (V[2 * j] - V[2 * i]);
+            fy += cb * (V[2 * j + 1] - V[2 * i + 1]);
+        }
+        F[2 * i] += fx;
+        F[2 * i + 1] += fy;
+        F[2 * j] -= fx;
+        F[2 * j + 1] -= fy;
+        const long rr[4] = {i, i, j, j}, cc[4] = {i, j, i, j};
+        const double sg[4] = {-1.0, 1.0, 1.0, -1.0};
+        for (int e = 0; e < 4; e++) {
+            long r = rr[e], c_ = cc[e];
+            K[(2 * r) * N + (2 * c_)] += sg[e] * k;
+            K[(2 * r + 1) * N + (2 * c_ + 1)] += sg[e] * k;
+            if (C) {
+                C[(2 * r) * N + (2 * c_)] += sg[e] * cb;
+                C[(2 * r + 1) * N + (2 * c_ + 1)] += sg[e] * cb;
+            }
+        }
+    }
+
+    for (long f_ = 0; f_ < z->NF; f_++) {
+        long node = (long)z->force_node[f_];
+        F[2 * node] += z->force_vec[2 * f_];
+        F[2 * node + 1] += z->force_vec[2 * f_ + 1];
+    }
+
+    for (long e = 0; e < z->NM; e++) {
+        double tau = z->tau[e];
+        if (tau == 0.0) continue;
+        long o = (long)z->mom_off[e], mm = (long)z->mom_off[e + 1] - o;
+        const long long *ids = z->mom_ids + o;
+        double cx = 0.0, cy = 0.0;
+        for (long k = 0; k < mm; k++) {
+            cx += P[2 * ids[k]];
+            cy += P[2 * ids[k] + 1];
+        }
+        cx /= (double)mm;
+        cy /= (double)mm;
+        double s_ = 0.0;
+        double rs[64][2];
+        if (mm > 64) continue; /* guarded in Python: never reached */
+        for (long k = 0; k < mm; k++) {
+            rs[k][0] = P[2 * ids[k]] - cx;
+            rs[k][1] = P[2 * ids[k] + 1] - cy;
+            s_ += rs[k][0] * rs[k][0] + rs[k][1] * rs[k][1];
+        }
+        for (long k = 0; k < mm; k++) {
+            F[2 * ids[k]] += tau * -rs[k][1] / s_;
+            F[2 * ids[k] + 1] += tau * rs[k][0] / s_;
+        }
+        double a1 = tau / s_, a2 = tau / (s_ * s_);
+        for (long ia = 0; ia < mm; ia++) {
+            long ka = (long)ids[ia];
+            double px = -rs[ia][1], py = rs[ia][0];
+            for (long ib = 0; ib < mm; ib++) {
+                long kb = (long)ids[ib];
+                double cen = (ia == ib ? 1.0 : 0.0) - 1.0 / (double)mm;
+                double dsx = 2.0 * rs[ib][0], dsy = 2.0 * rs[ib][1];
+                K[(2 * ka) * N + (2 * kb)] += -a2 * px * dsx;
+                K[(2 * ka) * N + (2 * kb + 1)] += a1 * cen * -1.0 - a2 * px * dsy;
+                K[(2 * ka + 1) * N + (2 * kb)] += a1 * cen - a2 * py * dsx;
+                K[(2 * ka + 1) * N + (2 * kb + 1)] += -a2 * py * dsy;
+            }
+        }
+    }
+}
+
+typedef struct {
+    double *F, *K, *C, *site, *tension, *vv, *r, *A;
+} Work;
+
+/* Residual r (D) and, if A, the KKT matrix (D*D) at (q, lam); as solvers._newton. */
+static void residual(const Net *z, const double *q, const double *lam, Work *wk, int jac) {
+    const long N = z->N, D = z->D, m = z->m;
+    const double *V = NULL;
+    if (z->dt > 0.0) {
+        for (long k = 0; k < N; k++) wk->vv[k] = (q[k] - z->q0[k]) / z->dt;
+        V = wk->vv;
+    }
+    evaluate(z, q, V, wk->F, wk->K, V ? wk->C : NULL, wk->site, wk->tension);
+    for (long k = 0; k < N; k++) {
+        wk->r[k] = wk->F[k];
+        if (V) wk->r[k] -= z->mass[k] * ((wk->vv[k] - z->v0[k]) / z->dt);
+    }
+    double *A = wk->A;
+    if (jac) {
+        memset(A, 0, sizeof(double) * D * D);
+        for (long a = 0; a < N; a++) {
+            for (long b = 0; b < N; b++) {
+                double v = wk->K[a * N + b];
+                if (V) v += wk->C[a * N + b] / z->dt;
+                A[a * D + b] = v;
+            }
+            if (V) A[a * D + a] -= z->mass[a] / (z->dt * z->dt);
+        }
+    }
+    for (long c = 0; c < m; c++) {
+        long i = (long)z->con_i[c], j = (long)z->con_j[c];
+        double L = z->con_len[c];
+        double dx = q[2 * j] - q[2 * i], dy = q[2 * j + 1] - q[2 * i + 1];
+        double gx = dx / L, gy = dy / L;
+        wk->r[N + c] = (dx * dx + dy * dy - L * L) / (2.0 * L);
+        wk->r[2 * j] += gx * lam[c];
+        wk->r[2 * j + 1] += gy * lam[c];
+        wk->r[2 * i] -= gx * lam[c];
+        wk->r[2 * i + 1] -= gy * lam[c];
+        if (jac) {
+            A[(2 * j) * D + N + c] = gx;
+            A[(2 * j + 1) * D + N + c] = gy;
+            A[(2 * i) * D + N + c] = -gx;
+            A[(2 * i + 1) * D + N + c] = -gy;
+            A[(N + c) * D + 2 * j] = gx;
+            A[(N + c) * D + 2 * j + 1] = gy;
+            A[(N + c) * D + 2 * i] = -gx;
+            A[(N + c) * D + 2 * i + 1] = -gy;
+            double h = lam[c] / L;
+            for (int a = 0; a < 2; a++) {
+                A[(2 * i + a) * D + 2 * i + a] += h;
+                A[(2 * j + a) * D + 2 * j + a] += h;
+                A[(2 * i + a) * D + 2 * j + a] -= h;
+                A[(2 * j + a) * D + 2 * i + a] -= h;
+            }
+        }
+    }
+}
+
+static double res_norm(const Net *z, const double *r) {
+    double a = 0.0, b = 0.0;
+    for (long k = 0; k < z->N; k++) a = fmax(a, fabs(r[k]));
+    for (long k = z->N; k < z->D; k++) b = fmax(b, fabs(r[k]));
+    /* NaN propagates like numpy's max */
+    for (long k = 0; k < z->D; k++)
+        if (isnan(r[k])) return NAN;
+    return fmax(a, 1e3 * b);
+}
+
+/* Solve A x = b in place (A destroyed, x in b); partial pivoting. 0 ok, 1 singular. */
+static int lu_solve(double *A, double *b, long D, long *piv) {
+    for (long k = 0; k < D; k++) {
+        long p = k;
+        double best = fabs(A[k * D + k]);
+        for (long i = k + 1; i < D; i++) {
+            double v = fabs(A[i * D + k]);
+            if (v > best) {
+                best = v;
+                p = i;
+            }
+        }
+        if (best == 0.0) return 1;
+        piv[k] = p;
+        if (p != k) {
+            for (long c = 0; c < D; c++) {
+                double t = A[k * D + c];
+                A[k * D + c] = A[p * D + c];
+                A[p * D + c] = t;
+            }
+            double t = b[k];
+            b[k] = b[p];
+            b[p] = t;
+        }
+        double inv = 1.0 / A[k * D + k];
+        for (long i = k + 1; i < D; i++) {
+            double f = A[i * D + k] * inv;
+            if (f == 0.0) continue;
+            for (long c = k + 1; c < D; c++) A[i * D + c] -= f * A[k * D + c];
+            b[i] -= f * b[k];
+        }
+    }
+    for (long k = D - 1; k >= 0; k--) {
+        double s = b[k];
+        for (long c = k + 1; c < D; c++) s -= A[k * D + c] * b[c];
+        b[k] = s / A[k * D + k];
+    }
+    return 0;
+}
+
+typedef struct {
+    Py_buffer b;
+    int held;
+} Buf;
+
+static int take(PyObject *o, Buf *x, int writable, Py_ssize_t need, const char *what) {
+    if (PyObject_GetBuffer(o, &x->b, (writable ? PyBUF_WRITABLE : 0) | PyBUF_C_CONTIGUOUS) < 0)
+        return -1;
+    x->held = 1;
+    if (x->b.len < need) {
+        PyErr_Format(PyExc_ValueError, "kernel: buffer %s too short (%zd < %zd bytes)", what,
+                     x->b.len, need);
+        return -1;
+    }
+    return 0;
+}
+
+/* newton(ints, stat, inp, q, lam, F, K, C, site, tension, tol, max_iter)
+ *   -> (status, iterations, max |r[:N]|)
+ * status 0 converged, 1 iteration limit, 2 singular, 3 non-finite step, 4 diverged. */
+static PyObject *py_newton(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[10];
+    double tol;
+    long max_iter;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOdl", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7], &o[8], &o[9], &tol, &max_iter))
+        return NULL;
+    Buf bf[10];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    double *mem = NULL;
+    long *piv = NULL;
+    Net z;
+    memset(&z, 0, sizeof(z));
+    if (take(o[0], &bf[0], 0, 8 * 7, "ints") < 0) goto done;
+    const long long *I = (const long long *)bf[0].b.buf;
+    z.n = (long)I[0];
+    z.U = (long)I[1];
+    z.S = (long)I[2];
+    z.B = (long)I[3];
+    z.NF = (long)I[4];
+    z.NM = (long)I[5];
+    z.m = (long)I[6];
+    z.N = 2 * z.n;
+    z.D = z.N + z.m;
+    const long N = z.N, D = z.D, U = z.U;
+    {
+        const long long *p = I + 7;
+        z.site_node = p; p += U;
+        z.nx_off = p; p += U + 1;
+        z.tx_off = p; p += U + 1;
+        z.seg_i = p; p += z.S;
+        z.seg_j = p; p += z.S;
+        z.bush_i = p; p += z.B;
+        z.bush_j = p; p += z.B;
+        z.force_node = p; p += z.NF;
+        z.mom_off = p; p += z.NM + 1;
+        z.mom_ids = p; p += z.mom_off[z.NM];
+        z.con_i = p; p += z.m;
+        z.con_j = p; p += z.m;
+        Py_ssize_t need = (Py_ssize_t)(p - I) * 8;
+        if (bf[0].b.len < need) {
+            PyErr_SetString(PyExc_ValueError, "kernel: ints layout too short");
+            goto done;
+        }
+        for (long e = 0; e < z.NM; e++)
+            if (z.mom_off[e + 1] - z.mom_off[e] > 64) {
+                PyErr_SetString(PyExc_ValueError, "kernel: a moment acts on more than 64 nodes");
+                goto done;
+            }
+    }
+    long nxn = (long)z.nx_off[U], txn = (long)z.tx_off[U];
+    Py_ssize_t nstat = 5 + 2 * nxn + 2 * txn + 5 * U + z.S + 4 * z.B + z.m + N;
+    if (take(o[1], &bf[1], 0, 8 * nstat, "stat") < 0) goto done;
+    {
+        const double *p = (const double *)bf[1].b.buf;
+        z.w = p[0];
+        z.blend = p[1];
+        z.hardening = p[2];
+        z.fsmooth = p[3];
+        z.max_step = p[4];
+        p += 5;
+        z.nx = p; p += nxn;
+        z.ndk = p; p += nxn;
+        z.tx = p; p += txn;
+        z.tdk = p; p += txn;
+        z.tk0 = p; p += U;
+        z.mu = p; p += U;
+        z.km = p; p += U;
+        z.cn = p; p += U;
+        z.ct = p; p += U;
+        z.seg_c = p; p += z.S;
+        z.bush_k = p; p += z.B;
+        z.bush_c = p; p += z.B;
+        z.bush_r0 = p; p += 2 * z.B;
+        z.con_len = p; p += z.m;
+        z.mass = p; p += N;
+    }
+    Py_ssize_t ninp = 10 * U + 3 * z.S + 2 * z.NF + z.NM + 2 * N + 1;
+    if (take(o[2], &bf[2], 0, 8 * ninp, "inp") < 0) goto done;
+    {
+        const double *p = (const double *)bf[2].b.buf;
+        z.anchor = p; p += 2 * U;
+        z.normal = p; p += 2 * U;
+        z.tangent = p; p += 2 * U;
+        z.thick = p; p += U;
+        z.slip = p; p += U;
+        z.relax = p; p += U;
+        z.fac = p; p += U;
+        z.pre = p; p += z.S;
+        z.fast_len = p; p += z.S;
+        z.seg_k = p; p += z.S;
+        z.force_vec = p; p += 2 * z.NF;
+        z.tau = p; p += z.NM;
+        z.q0 = p; p += N;
+        z.v0 = p; p += N;
+        z.dt = p[0];
+    }
+    if (take(o[3], &bf[3], 1, 8 * N, "q") < 0) goto done;
+    if (take(o[4], &bf[4], 1, 8 * z.m, "lam") < 0) goto done;
+    if (take(o[5], &bf[5], 1, 8 * N, "F") < 0) goto done;
+    if (take(o[6], &bf[6], 1, 8 * N * N, "K") < 0) goto done;
+    if (take(o[7], &bf[7], 1, 8 * N * N, "C") < 0) goto done;
+    if (take(o[8], &bf[8], 1, 8 * 5 * U, "site") < 0) goto done;
+    if (take(o[9], &bf[9], 1, 8 * z.S, "tension") < 0) goto done;
+    double *q = (double *)bf[3].b.buf, *lam = (double *)bf[4].b.buf;
+
+    /* work: two states (current, trial) of r and A, plus step and trial q/lam */
+    size_t per = (size_t)(D + D * D);
+    mem = (double *)malloc(sizeof(double) * (2 * per + 3 * D + N));
+    piv = (long *)malloc(sizeof(long) * (size_t)(D > 0 ? D : 1));
+    if (!mem || !piv) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *r0 = mem, *A0 = r0 + D, *r1 = A0 + D * D, *A1 = r1 + D;
+    double *step = A1 + D * D, *qn = step + D, *ln = qn + N, *vv = ln + D;
+    Work cur = {(double *)bf[5].b.buf, (double *)bf[6].b.buf, (double *)bf[7].b.buf,
+                (double *)bf[8].b.buf, (double *)bf[9].b.buf, vv, r0, A0};
+    Work tri = cur;
+    tri.r = r1;
+    tri.A = A1;
+
+    int status = 0, it = 0;
+    Py_BEGIN_ALLOW_THREADS
+    residual(&z, q, lam, &cur, 1);
+    double norm = res_norm(&z, cur.r);
+    if (!isfinite(norm)) status = 4;
+    while (status == 0 && norm > tol) {
+        if (it >= max_iter) {
+            status = 1;
+            break;
+        }
+        for (long k = 0; k < D; k++) step[k] = -cur.r[k];
+        memcpy(tri.A, cur.A, sizeof(double) * D * D); /* keep cur.A intact */
+        if (lu_solve(tri.A, step, D, piv)) {
+            status = 2;
+            break;
+        }
+        int finite = 1;
+        for (long k = 0; k < D; k++)
+            if (!isfinite(step[k])) finite = 0;
+        if (!finite) {
+            status = 3;
+            break;
+        }
+        double biggest = 0.0;
+        for (long k = 0; k < N; k++) biggest = fmax(biggest, fabs(step[k]));
+        double alpha = biggest > 0 ? fmin(1.0, z.max_step / biggest) : 1.0;
+        double n_new;
+        for (;;) {
+            for (long k = 0; k < N; k++) qn[k] = q[k] + alpha * step[k];
+            for (long k = 0; k < z.m; k++) ln[k] = lam[k] + alpha * step[N + k];
+            residual(&z, qn, ln, &tri, 1);
+            n_new = res_norm(&z, tri.r);
+            if (n_new < norm || alpha < 1e-4) break;
+            alpha *= 0.5;
+        }
+        memcpy(q, qn, sizeof(double) * N);
+        memcpy(lam, ln, sizeof(double) * z.m);
+        double *t;
+        t = cur.r; cur.r = tri.r; tri.r = t;
+        t = cur.A; cur.A = tri.A; tri.A = t;
+        norm = n_new;
+        it++;
+        if (!isfinite(norm)) {
+            status = 4;
+            break;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    /* F, K, C, site, tension hold the last evaluated point, which is the accepted one */
+    double rmax = 0.0;
+    for (long k = 0; k < N; k++) rmax = fmax(rmax, fabs(cur.r[k]));
+    ret = Py_BuildValue("iid", status, it, rmax);
+done:
+    for (int k = 0; k < 10; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    free(mem);
+    free(piv);
+    return ret;
+}
+
+static PyMethodDef methods[] = {
+    {"newton", py_newton, METH_VARARGS,
+     "newton(ints, stat, inp, q, lam, F, K, C, site, tension, tol, max_iter) -> "
+     "(status, iterations, max force residual)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "_kernel",
+    .m_doc = "Compiled Newton kernel of the 2D PHRII network",
+    .m_size = -1,
+    .m_methods = methods,
+};
+
+/* bumped with every change of the array layout; kernel.py refuses a stale build */
+#define LAYOUT_VERSION 1
+
+PyMODINIT_FUNC PyInit__kernel(void) {
+    PyObject *mod = PyModule_Create(&module);
+    if (mod && PyModule_AddIntConstant(mod, "LAYOUT_VERSION", LAYOUT_VERSION) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}

@@ -1,0 +1,190 @@
+"""The compiled Newton kernel (``_kernel.c``) for 2D networks, and its array layout.
+
+One warm-started steady-state solve (or one backward-Euler step) of the Maestro network
+is one call into C: forces and Jacobians as in :func:`fast.evaluate_static`, the KKT
+Newton with trust region and backtracking as in ``solvers._newton``. ``solvers`` uses it
+where it applies and the extension was built; where it was not (running from the
+source tree without building), the Python fast path gives the same answer, slower.
+When the kernel reports anything but convergence, the Python path re-runs the solve, so
+errors and fall-backs are the same on both paths.
+
+Layout (all C-contiguous; built once per model, except ``inputs``):
+
+* ints (int64): n_nodes, U, S, B, NF, NM, m; site_node[U]; nx_off[U+1]; tx_off[U+1];
+  seg_i[S]; seg_j[S]; bush_i[B]; bush_j[B]; force_node[NF]; mom_off[NM+1]; mom_ids;
+  con_i[m]; con_j[m]
+* stat (float64): w, friction blend, friction hardening, force smoothing, max step;
+  nx; ndk; tx; tdk; tk0[U]; mu[U]; km[U]; cn[U]; ct[U]; seg_c[S]; bush_k[B];
+  bush_c[B]; bush_r0[2B]; con_len[m]; mass[N]
+* inputs (float64): anchor[2U]; normal[2U]; tangent[2U]; thickening[U]; slip[U];
+  relax[U]; factor[U]; pretension[S]; fastened[S]; seg_k[S]; force_vec[2NF];
+  tau[NM]; q0[N]; v0[N]; dt (<= 0: static)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .model import FORCE_SMOOTHING_N, FRICTION_BLEND, FRICTION_HARDENING, Forces, Model, Prepared
+
+LAYOUT_VERSION = 1  # as in _kernel.c
+
+try:
+    from . import _kernel  # type: ignore[attr-defined]
+except ImportError:  # not built (source tree): the Python fast path is used
+    _kernel = None
+if _kernel is not None and getattr(_kernel, 'LAYOUT_VERSION', None) != LAYOUT_VERSION:
+    _kernel = None  # a stale build of an older layout: never call it
+
+FloatArray = NDArray[np.float64]
+
+MAX_MOMENT_NODES = 64
+
+
+def available() -> bool:
+    return _kernel is not None
+
+
+@dataclass(frozen=True)
+class Layout:
+    ints: NDArray[np.int64]
+    stat: FloatArray
+    N: int
+    U: int
+    S: int
+    m: int
+
+
+def applies(model: Model) -> bool:
+    return (
+        _kernel is not None
+        and model.dim == 2
+        and all(len(a) <= MAX_MOMENT_NODES for a in model.attachment_nodes)
+    )
+
+
+def layout(model: Model, max_step: float) -> Layout:
+    key = b'kernel_layout'
+    hit = model.cache.get(key)
+    if hit is not None:
+        return hit  # type: ignore[return-value]
+    from .fast import _static
+
+    st = _static(model)
+    U, S, B = len(st.site_node), len(st.seg), len(st.bush)
+    NF, NM, m = len(model.force_node), len(st.moments), len(model.con_len)
+    N = 2 * model.n_nodes
+
+    def offsets(lists: list[list[float]]) -> list[int]:
+        out = [0]
+        for x in lists:
+            out.append(out[-1] + len(x))
+        return out
+
+    mom_ids = [k for _, ids in st.moments for k in ids]
+    mom_off = offsets([[0.0] * len(ids) for _, ids in st.moments])
+    ints = np.array(
+        [model.n_nodes, U, S, B, NF, NM, m]
+        + st.site_node
+        + offsets(st.nx)
+        + offsets(st.tx)
+        + [i for i, _, _ in st.seg]
+        + [j for _, j, _ in st.seg]
+        + [b[0] for b in st.bush]
+        + [b[1] for b in st.bush]
+        + [int(v) for v in model.force_node]
+        + mom_off
+        + mom_ids
+        + [int(v) for v in model.con_i]
+        + [int(v) for v in model.con_j],
+        dtype=np.int64,
+    )
+    flat = [v for xs in st.nx for v in xs], [v for xs in st.ndk for v in xs]
+    tflat = [v for xs in st.tx for v in xs], [v for xs in st.tdk for v in xs]
+    stat = np.concatenate(
+        [
+            [st.w, FRICTION_BLEND, FRICTION_HARDENING, FORCE_SMOOTHING_N, max_step],
+            flat[0],
+            flat[1],
+            tflat[0],
+            tflat[1],
+            st.tk0,
+            st.mu,
+            st.km,
+            model.cn,
+            model.ct,
+            model.seg_c,
+            [b[2] for b in st.bush],
+            model.bush_c,
+            [r for b in st.bush for r in b[3:]],
+            model.con_len,
+            model.mass,
+        ]
+    ).astype(float)
+    out = Layout(ints, stat, N, U, S, m)
+    model.cache[key] = out  # type: ignore[assignment]
+    return out
+
+
+def newton(
+    model: Model,
+    prep: Prepared,
+    q: FloatArray,
+    lam: FloatArray,
+    slip: FloatArray,
+    relax: FloatArray,
+    factor: FloatArray,
+    dyn: tuple[FloatArray, FloatArray, float] | None,
+    tol: float,
+    max_iter: int,
+    max_step: float,
+) -> tuple[FloatArray, FloatArray, Forces, int, float] | None:
+    """Solve in C from (q, lam); None unless it converged (the caller re-runs in Python)."""
+    assert _kernel is not None
+    lay = layout(model, max_step)
+    N, U, S = lay.N, lay.U, lay.S
+    tail = np.zeros(2 * N + 1) if dyn is None else np.concatenate([dyn[0], dyn[1], [dyn[2]]])
+    inp = np.concatenate(
+        [
+            prep.anchor.ravel(),
+            prep.normal.ravel(),
+            prep.tangent[:, 0, :].ravel(),
+            prep.thickening,
+            slip[:, 0],
+            relax,
+            factor,
+            prep.seg_pretension,
+            prep.seg_fastened,
+            prep.seg_k,
+            prep.force_vec.ravel(),
+            prep.moment_tau,
+            tail,
+        ]
+    )
+    q = np.array(q, dtype=float)
+    lam = np.array(lam, dtype=float)
+    F = np.empty(N)
+    K = np.empty((N, N))
+    C = np.empty((N, N))
+    site = np.empty((U, 5))
+    tension = np.empty(S)
+    status, it, rmax = _kernel.newton(
+        lay.ints, lay.stat, inp, q, lam, F, K, C, site, tension, tol, max_iter
+    )
+    if status != 0:
+        return None
+    forces = Forces(
+        f=F,
+        K=K,
+        C=None if dyn is None else C,
+        delta=site[:, 0].copy(),
+        fn=site[:, 1].copy(),
+        ft=site[:, 2:3].copy(),
+        f_trial=site[:, 3:4].copy(),
+        ut=site[:, 4:5].copy(),
+        tension=tension,
+    )
+    return q, lam, forces, int(it), float(rmax)
