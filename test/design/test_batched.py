@@ -18,43 +18,71 @@ from phrii_sim_node.solvers import solve_steady
 REPO = Path(__file__).resolve().parents[2]
 
 
+#: loads the interface does not have, so that the batched path's general terms are tested:
+#: a force with tangential components at an off-centre plate node, an oblique couple
+EXTRA_LOADS = {
+    'shear': {
+        'type': 'force',
+        'input': 'shear',
+        'node': itf.TOP_NODE,
+        'direction': [0.8, -0.2, 0.4],
+        'bone': itf.BONE,
+        'limit': 1e3,
+    },
+    'twist': {
+        'type': 'moment',
+        'input': 'twist',
+        'axis': [1.0, 0.3, -0.2],
+        'attachments': [{'attachment': itf.PLATE, 'sign': -1.0}],
+        'limit': 1e2,
+    },
+}
+
+
 def _models(
-    write_map: Callable[..., Path], rng: np.random.Generator, n: int, stack: itf.Stack | None = None
+    write_map: Callable[..., Path],
+    rng: np.random.Generator,
+    n: int,
+    stack: itf.Stack | None = None,
+    extra_loads: bool = False,
 ) -> list[Model]:
     smap = itf.load_stiffness_map(
         write_map(k_mean=rng.uniform(540.0, 1590.0, (3, 5)), rng=rng, scatter_m=4e-4)
     )
     plate = itf.plate_from_map(smap, 0.05, 0.02)
-    return [
-        compile_model(
-            parse_network(
-                itf.interface_network_doc(
-                    plate, smap.k_mean, rng.uniform(200.0, 4000.0, plate.n), stack or itf.Stack()
-                )
-            )
+    models = []
+    for _ in range(n):
+        doc = itf.interface_network_doc(
+            plate, smap.k_mean, rng.uniform(200.0, 4000.0, plate.n), stack or itf.Stack()
         )
-        for _ in range(n)
-    ]
+        if extra_loads:
+            doc['loads'].update(EXTRA_LOADS)
+        models.append(compile_model(parse_network(doc)))
+    return models
+
+
+PIECEWISE = itf.Stack(
+    padding_strain=(0.0, 0.04, 0.1), padding_ratio=(1.0, 2.5, 6.0), smoothing_m=2e-5
+)
 
 
 @pytest.mark.parametrize(
-    'stack',
-    [
-        itf.Stack(),
-        itf.Stack(padding_strain=(0.0, 0.04, 0.1), padding_ratio=(1.0, 2.5, 6.0), smoothing_m=2e-5),
-    ],
-    ids=['linear', 'piecewise'],
+    ('stack', 'extra'),
+    [(itf.Stack(), False), (PIECEWISE, False), (PIECEWISE, True)],
+    ids=['linear', 'piecewise', 'piecewise-oblique-loads'],
 )
 def test_equals_general_engine_on_random_cases(
-    write_map: Callable[..., Path], rng: np.random.Generator, stack: itf.Stack
+    write_map: Callable[..., Path], rng: np.random.Generator, stack: itf.Stack, extra: bool
 ) -> None:
-    models = _models(write_map, rng, 8, stack)
+    models = _models(write_map, rng, 8, stack, extra)
     geom = bt.geometry(models[0])
     n = len(models)
+    more = {'shear': rng.uniform(-0.5, 0.5, n), 'twist': rng.uniform(-0.01, 0.01, n)}
     u = geom.inputs(
         bias_force=rng.uniform(0.3, 5.0, n),
         external_force=rng.uniform(-0.2, 2.0, n),
         external_moment=rng.choice([-1.0, 1.0], n) * rng.uniform(0.0, 0.05, n),
+        **(more if extra else {}),
     )
     res = bt.solve(geom, bt.curves(models), u, strict=True)
     lifted = 0
@@ -102,8 +130,47 @@ def test_rejects_networks_it_does_not_cover() -> None:
         bt.geometry(compile_model(load_network(REPO / 'config' / 'maestro_index.yaml')))
 
 
-def test_branch_free_ramp_is_the_core_ramp() -> None:
-    from phrii_sim_node.curves import ramp
+def test_patched_ramp_is_the_core_ramp() -> None:
+    from phrii_sim_node.curves import ramp, ramp_slope
 
-    x = np.linspace(-3e-5, 3e-5, 1001)
-    np.testing.assert_allclose(bt._ramp(x, 1e-5), ramp(x, 1e-5), rtol=1e-14, atol=1e-20)
+    x = np.linspace(-3e-5, 3e-5, 1001).reshape(7, 143)
+    f, s = bt._ramp(x, 1e-5, slope=True)
+    np.testing.assert_allclose(f, ramp(x, 1e-5), rtol=1e-14, atol=1e-20)
+    assert s is not None
+    np.testing.assert_allclose(s, ramp_slope(x, 1e-5), rtol=1e-14, atol=1e-20)
+    f2, s2 = bt._ramp(x, 1e-5)
+    assert s2 is None
+    np.testing.assert_array_equal(f2, f)
+
+
+def test_jacobian_is_the_residual_derivative(
+    write_map: Callable[..., Path], rng: np.random.Generator
+) -> None:
+    """Central differences in (translation, left rotation increment) on random states with
+    every load term (keeps Newton quadratic; equality alone would not see a wrong one)."""
+    models = _models(write_map, rng, 6, PIECEWISE, extra_loads=True)
+    geom = bt.geometry(models[0])
+    n = len(models)
+    u = geom.inputs(
+        bias_force=rng.uniform(1.0, 4.0, n),
+        external_force=1.0,
+        external_moment=rng.uniform(-0.03, 0.03, n),
+        shear=rng.uniform(-0.5, 0.5, n),
+        twist=rng.uniform(-0.01, 0.01, n),
+    )
+    sh = bt._shared(geom)
+    sys_ = bt._Sys.make(geom, sh, bt.curves(models), u)
+    c = rng.normal(0.0, 3e-4, (3, n))
+    c[1] -= 1.5e-3
+    R = bt._exp_t(rng.normal(0.0, 0.05, (3, n)))
+    _, J, _, _ = bt._residual(sh, sys_, c, R, True)
+    assert J is not None
+    h = 1e-8
+    row = np.abs(J).max(axis=(1, 2))[:, None]  # forces [N/m, N/rad], moments [N m/m, N m/rad]
+    for j in range(6):
+        e = np.zeros((6, n))
+        e[j] = h
+        plus = bt._residual(sh, sys_, c + e[:3], bt._mm(bt._exp_t(e[3:]), R), False)[0]
+        minus = bt._residual(sh, sys_, c - e[:3], bt._mm(bt._exp_t(-e[3:]), R), False)[0]
+        err = np.abs(J[:, j] - (plus - minus) / (2 * h))
+        assert np.all(err <= 1e-6 * row), (j, (err / row).max())

@@ -183,50 +183,51 @@ class BatchResult:
         return np.asarray(self.translation[:, None, :] + moved - r[None])
 
 
-def _skew(v: FloatArray) -> FloatArray:
-    """(B, 3) -> (B, 3, 3) cross-product matrices."""
-    z = np.zeros(len(v))
-    return np.stack(
-        [
-            np.stack([z, -v[:, 2], v[:, 1]], -1),
-            np.stack([v[:, 2], z, -v[:, 0]], -1),
-            np.stack([-v[:, 1], v[:, 0], z], -1),
-        ],
-        -2,
+# ---------------------------------------------------------------- batch-last (SoA) algebra
+# Inside the solver every per-configuration quantity keeps the batch on its LAST axis:
+# vectors (3, B), matrices (3, 3, B), per-site values (U, B). Each component is then one
+# contiguous row, 3x3 algebra is a handful of whole-row operations, and every sum over
+# sites is one (U, k)^T (U, B) matrix product.
+
+
+def _mv(M: FloatArray, v: FloatArray) -> FloatArray:
+    """(3, 3, B) x (3, B) -> (3, B)."""
+    return np.asarray(M[:, 0] * v[0] + M[:, 1] * v[1] + M[:, 2] * v[2])
+
+
+def _mm(A: FloatArray, C: FloatArray) -> FloatArray:
+    """(3, 3, B) x (3, 3, B) -> (3, 3, B)."""
+    return np.asarray(
+        A[:, 0, None] * C[None, 0] + A[:, 1, None] * C[None, 1] + A[:, 2, None] * C[None, 2]
     )
 
 
-def _axial(M: FloatArray) -> FloatArray:
-    """(B, 3, 3) -> (B, 3): w_i = eps_ijk M_jk (so sum rho x f = axial(sum rho f^T))."""
-    return np.stack([M[:, 1, 2] - M[:, 2, 1], M[:, 2, 0] - M[:, 0, 2], M[:, 0, 1] - M[:, 1, 0]], -1)
-
-
-def _exp(phi: FloatArray) -> FloatArray:
-    """Rodrigues: (B, 3) rotation vectors -> (B, 3, 3), R = I + a [phi]x + b [phi]x^2."""
-    th2 = (phi * phi).sum(1)
+def _exp_t(phi: FloatArray) -> FloatArray:
+    """Rodrigues: (3, B) rotation vectors -> (3, 3, B), R = I + a [phi]x + b [phi]x^2."""
+    th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
     th = np.sqrt(th2)
     small = th < 1e-6
     ths = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
-    out = b[:, None, None] * phi[:, :, None] * phi[:, None, :]  # [phi]x^2 = phi phi^T - |phi|^2 I
+    out = (b * phi)[:, None] * phi[None]  # [phi]x^2 = phi phi^T - |phi|^2 I
     d = 1.0 - b * th2
-    out[:, 0, 0] += d
-    out[:, 1, 1] += d
-    out[:, 2, 2] += d
-    ax, ay, az = (a * phi[:, i] for i in range(3))
-    out[:, 0, 1] -= az
-    out[:, 1, 0] += az
-    out[:, 0, 2] += ay
-    out[:, 2, 0] -= ay
-    out[:, 1, 2] -= ax
-    out[:, 2, 1] += ax
+    out[0, 0] += d
+    out[1, 1] += d
+    out[2, 2] += d
+    ap = a * phi
+    out[0, 1] -= ap[2]
+    out[1, 0] += ap[2]
+    out[0, 2] += ap[1]
+    out[2, 0] -= ap[1]
+    out[1, 2] -= ap[0]
+    out[2, 1] += ap[0]
     return np.asarray(out)
 
 
 def rotation_matrix(phi: FloatArray) -> FloatArray:
     """(B, 3) rotation vectors [rad] -> (B, 3, 3) rotation matrices."""
-    return _exp(np.asarray(phi, dtype=float))
+    return np.ascontiguousarray(_exp_t(np.asarray(phi, dtype=float).T).transpose(2, 0, 1))
 
 
 def _log(R: FloatArray) -> FloatArray:
@@ -239,165 +240,298 @@ def _log(R: FloatArray) -> FloatArray:
     return np.asarray(f[:, None] * w)
 
 
-def _ramp(u: FloatArray, w: float) -> FloatArray:
-    """:func:`~phrii_sim_node.curves.ramp`, branch-free (the same function; faster on batches)."""
-    v = np.clip(u, -w, w) + w
-    return np.asarray(v * v / (4.0 * w) + np.maximum(u - w, 0.0))
+def _ramp(u: FloatArray, w: float, slope: bool = False) -> tuple[FloatArray, FloatArray | None]:
+    """:func:`~phrii_sim_node.curves.ramp` (and :func:`~phrii_sim_node.curves.ramp_slope`
+    with ``slope``), the same functions: ``max(u, 0)`` (and ``u > 0``) except inside the
+    blend band ``|u| < w``, which is patched where it is met (rarely, on a batch)."""
+    f = np.maximum(u, 0.0)
+    s = np.greater(u, 0.0).astype(np.float64) if slope else None
+    band = np.less(np.abs(u), w)
+    if band.any():
+        sb = (u[band] + w) * (0.5 / w)
+        f[band] = w * sb * sb
+        if s is not None:
+            s[band] = sb
+    return f, s
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """Constants of the geometry in the solver's forms."""
+
+    r: FloatArray  # (U, 3) site offsets
+    ry: FloatArray  # (U, 1)
+    r1: FloatArray  # (U, 4) offsets and a column of ones: r1^T fn = (sum fn r, sum fn)
+    rr: FloatArray  # (U, 6) the unique entries of r r^T (xx, yy, zz, xy, xz, yz)
+    inertia: FloatArray  # (3, 3)
+    axes: FloatArray  # (E, 3)
+    load_xz: bool  # some force load has a tangential (x or z) component
+    w: float  # smoothing half-width [m]
+    length: float  # plate size for the moment norm [m]
+
+
+_SYM = ((0, 3, 4), (3, 1, 5), (4, 5, 2))  # (6, B) unique entries -> 3 x 3 positions
+
+
+def _sym(v: FloatArray) -> FloatArray:
+    """(6, B) unique entries (xx, yy, zz, xy, xz, yz) -> symmetric (3, 3, B)."""
+    return np.asarray(v[np.array(_SYM)])
+
+
+def _shared(geom: Geometry) -> _Shared:
+    r = geom.site_r
+    rr = np.stack(
+        [
+            r[:, 0] ** 2,
+            r[:, 1] ** 2,
+            r[:, 2] ** 2,
+            r[:, 0] * r[:, 1],
+            r[:, 0] * r[:, 2],
+            r[:, 1] * r[:, 2],
+        ],
+        1,
+    )
+    return _Shared(
+        r=r,
+        ry=r[:, 1:2].copy(),
+        r1=np.concatenate([r, np.ones((len(r), 1))], 1),
+        rr=rr,
+        inertia=geom.inertia,
+        axes=geom.moment_axis,
+        load_xz=bool(np.any(geom.force_dir[:, [0, 2]] != 0.0)),
+        w=geom.smoothing_m,
+        length=float(np.abs(r).max()) or 1.0,
+    )
 
 
 @dataclass
-class _Batch:
-    """Per configuration: curves (B, U, J), inputs (B, I), and the tangential springs'
-    constant sums over sites: sum kt (B,), sum kt r (B, 3), sum kt r r^T (B, 3, 3)."""
+class _Sys:
+    """Per configuration (batch last): the normal curves, either one slope ``k`` (U, B)
+    from zero deflection or breakpoints ``x`` and slope increments ``dk`` (J, U, B); the
+    tangential springs' sums over sites (kt (B,), sum kt r (3, B), sum kt r r^T (3, 3, B));
+    the loads: their total force (3, B), ``g`` (3, 3, B) with ``g[k] = sum_l u_l dir_lk r_l``
+    (their moment is ``sum_k (R g[k]) x e_k``), the couples ``tau`` (E, B)."""
 
-    x: FloatArray
-    dk: FloatArray
-    u: FloatArray
+    k: FloatArray | None
+    x: FloatArray | None
+    dk: FloatArray | None
     kt: FloatArray
     ktr: FloatArray
     ktrr: FloatArray
-    linear: bool  # every curve a single slope from zero deflection
+    fl: FloatArray
+    g: FloatArray
+    tau: FloatArray
+    scale: FloatArray  # (B,) the residual's scale (1 + the loads)
+
+    def __len__(self) -> int:
+        return int(self.kt.shape[0])
+
+    def take(self, i: NDArray[np.int64]) -> _Sys:
+        def t(a: FloatArray | None) -> FloatArray | None:
+            return None if a is None else np.ascontiguousarray(a[..., i])
+
+        return _Sys(
+            t(self.k),
+            t(self.x),
+            t(self.dk),
+            self.kt[i],
+            self.ktr[:, i],
+            self.ktrr[:, :, i],
+            self.fl[:, i],
+            self.g[:, :, i],
+            self.tau[:, i],
+            self.scale[i],
+        )
 
     @staticmethod
-    def make(geom: Geometry, cv: Curves, u: FloatArray) -> _Batch:
-        rr = (geom.site_r[:, :, None] * geom.site_r[:, None, :]).reshape(-1, 9)
+    def make(geom: Geometry, sh: _Shared, cv: Curves, u: FloatArray) -> _Sys:
         linear = cv.x.shape[2] == 1 and not np.any(cv.x)
-        return _Batch(
-            cv.x,
-            cv.dk,
-            u,
-            cv.kt.sum(1),
-            cv.kt @ geom.site_r,
-            (cv.kt @ rr).reshape(-1, 3, 3),
-            bool(linear),
+        kt = np.ascontiguousarray(cv.kt.T)  # (U, B)
+        uf = u[:, geom.force_input].T  # (L, B)
+        fl = geom.force_dir.T @ uf  # (3, B)
+        # g[k, j] = sum_l dir_lk r_lj u_l
+        g = np.einsum('lk,lj,lb->kjb', geom.force_dir, geom.force_r, uf)
+        scale = 1.0 + np.abs(uf).sum(0) + np.abs(u[:, geom.moment_input]).sum(1) / sh.length
+        return _Sys(
+            np.ascontiguousarray(cv.dk[:, :, 0].T) if linear else None,
+            None if linear else np.ascontiguousarray(cv.x.transpose(2, 1, 0)),
+            None if linear else np.ascontiguousarray(cv.dk.transpose(2, 1, 0)),
+            kt.sum(0),
+            sh.r.T @ kt,
+            _sym(sh.rr.T @ kt),
+            fl,
+            np.ascontiguousarray(g),
+            geom.moment_sign[:, None] * u[:, geom.moment_input].T,
+            scale,
         )
-
-    def take(self, i: NDArray[np.int64]) -> _Batch:
-        return _Batch(
-            self.x[i], self.dk[i], self.u[i], self.kt[i], self.ktr[i], self.ktrr[i], self.linear
-        )
-
-
-_EY = np.array([0.0, 1.0, 0.0])
-_SKEW_EY = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # [e_y]x
 
 
 def _residual(
-    geom: Geometry, bt: _Batch, c: FloatArray, R: FloatArray, jac: bool
+    sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray, jac: bool
 ) -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray]:
-    """Net force and moment (about the centroid) on the plate, (B, 6); its Jacobian
-    (B, 6, 6) with respect to (translation, left rotation increment); normal forces and
-    compressions (B, U). State: translation ``c`` (B, 3) [m], rotation ``R`` (B, 3, 3).
+    """Net force and moment (about the centroid) on the plate, (6, B); its Jacobian
+    (6, 6, B) with respect to (translation, left rotation increment); normal forces and
+    compressions (U, B). State: translation ``c`` (3, B) [m], rotation ``R`` (3, 3, B).
 
     Site u at reference offset r moves by ``d = c + R r - r`` (compression ``-d_y``) and
     pushes the plate with ``f = fn(delta) e_y - kt P d`` (P: projection on the tangent
-    plane). Every sum over sites is a product of per-site weights (fn, kn, kt) with the
-    fixed offsets r, r r^T, rotated afterwards; with ``RF = sum rho f^T`` (rho = R r) the
-    moment is ``axial(RF)``. The Jacobian is G K G^T (G = [I; [rho]x], K = kt I +
-    (kn - kt) e_y e_y^T) plus the geometric term [f]x [rho]x = rho f^T - (f . rho) I.
+    plane). With rho = R r, the moment is sum rho x f: the normal forces give
+    ``(R sum fn r) x e_y``; the tangential springs ``-(R Kr) x P c + (R Krr (R^T e_y -
+    e_y)) x e_y + axial(R Krr)`` (Kr = sum kt r, Krr = sum kt r r^T); the force loads
+    ``sum_k (R g_k) x e_k``; the core's couple ``tau I a / (a^T I a)`` with I = R I0 R^T
+    the plate nodes' inertia-like tensor. Derivatives: d rho = dphi x rho,
+    d(R^T e_y) = R^T (e_y x dphi), dI = [dphi]x I - I [dphi]x.
     """
-    w = geom.smoothing_m
-    r = geom.site_r  # (U, 3)
-    delta = r[:, 1][None] - c[:, 1:2] - np.ascontiguousarray(R[:, 1, :]) @ r.T  # (B, U)
-    if bt.linear:  # one segment from zero: skip the breakpoint axis
-        arg = delta
-        fn_raw = bt.dk[..., 0] * _ramp(delta, w)
+    w = sh.w
+    R0, R1, R2 = R[0], R[1], R[2]  # rows of R: R^T e_x, R^T e_y, R^T e_z
+    delta = sh.ry - c[1] - sh.r @ R1  # (U, B)
+    if s.k is not None:  # one slope from zero deflection: no breakpoint axis
+        rp, sl = _ramp(delta, w, jac)
+        fn = s.k * rp
+        kn = s.k * sl if sl is not None else None
     else:
-        arg = delta[..., None] - bt.x
-        fn_raw = (bt.dk * _ramp(arg, w)).sum(-1)
-    on = fn_raw > 0.0  # the core's condition check: no tension (lift-off)
-    fn = np.maximum(fn_raw, 0.0)
-    f_r = fn @ r  # (B, 3)
-    RKtr = np.einsum('bij,bj->bi', R, bt.ktr)
-    RKtrr = R @ bt.ktrr
-    Q1 = RKtrr @ R.transpose(0, 2, 1)  # sum kt rho rho^T
-    S = RKtr[:, :, None] * c[:, None, :] + Q1 - RKtrr  # sum kt rho d^T
-    RF = -S
-    RF[:, :, 1] = np.einsum('bij,bj->bi', R, f_r)  # fn e_y part; P removes the y column
-    fl = bt.u[:, geom.force_input, None] * geom.force_dir[None]  # (B, L, 3)
-    rl = np.matmul(geom.force_r, R.transpose(0, 2, 1))  # (B, L, 3)
-    RF += rl.transpose(0, 2, 1) @ fl
-    # the core's couple: tau I a / (a^T I a), I = R I0 R^T the plate nodes' inertia-like tensor
-    ab = np.einsum('bji,ej->bei', R, geom.moment_axis)  # R^T a, (B, E, 3)
-    Ia = np.einsum('bij,bej->bei', R, ab @ geom.inertia)  # I0 symmetric
-    s = np.einsum('ei,bei->be', geom.moment_axis, Ia)
-    tau = geom.moment_sign[None] * bt.u[:, geom.moment_input]  # (B, E)
-    res = np.empty((len(c), 6))
-    res[:, :3] = -(bt.kt[:, None] * c + RKtr - bt.ktr)
-    res[:, 1] = fn.sum(1)
-    res[:, :3] += fl.sum(1)
-    res[:, 3:] = _axial(RF) + (tau[..., None] * Ia / s[..., None]).sum(1)  # + the couple
+        assert s.x is not None and s.dk is not None
+        rp, sl = _ramp(delta[None] - s.x, w, jac)
+        fn_raw = (s.dk * rp).sum(0)
+        fn = np.maximum(fn_raw, 0.0)  # the core's condition check: no tension (lift-off)
+        kn = (s.dk * sl).sum(0) * (fn_raw > 0.0) if sl is not None else None
+    A = sh.r1.T @ fn  # sum fn r (3), sum fn
+    RKr = _mv(R, s.ktr)
+    res = np.empty((6, len(s)))
+    res[0] = s.fl[0] + s.ktr[0] - RKr[0] - s.kt * c[0]
+    res[1] = s.fl[1] + A[3]
+    res[2] = s.fl[2] + s.ktr[2] - RKr[2] - s.kt * c[2]
+    R1e = R1.copy()
+    R1e[1] -= 1.0
+    Rw = _mv(R, A[:3] + s.g[1] + _mv(s.ktrr, R1e))
+    X = _mm(R, s.ktrr)  # R Krr
+    res[3] = X[1, 2] - X[2, 1] - Rw[2] - RKr[1] * c[2]
+    res[4] = X[2, 0] - X[0, 2] + RKr[0] * c[2] - RKr[2] * c[0]
+    res[5] = X[0, 1] - X[1, 0] + Rw[0] + RKr[1] * c[0]
+    if sh.load_xz:
+        for k in (0, 2):
+            v = _mv(R, s.g[k])  # (R g_k) x e_k
+            if k == 0:
+                res[4] += v[2]
+                res[5] -= v[1]
+            else:
+                res[3] += v[1]
+                res[4] -= v[0]
+    Iw = None
+    if len(sh.axes):
+        Iw = _mm(_mm(R, np.broadcast_to(sh.inertia[:, :, None], R.shape)), R.transpose(1, 0, 2))
+        Ia = np.einsum('ijb,ej->eib', Iw, sh.axes)  # (E, 3, B)
+        sa = np.einsum('ei,eib->eb', sh.axes, Ia)
+        res[3:] += ((s.tau / sa)[:, None] * Ia).sum(0)
     if not jac:
         return res, None, fn, delta
-    slope = np.clip((arg + w) / (2.0 * w), 0.0, 1.0)
-    kn = (bt.dk[..., 0] * slope if bt.linear else (bt.dk * slope).sum(-1)) * on
-    rr = (r[:, :, None] * r[:, None, :]).reshape(-1, 9)
-    Ar = kn @ r - bt.ktr
-    Arr = (kn @ rr).reshape(-1, 3, 3) - bt.ktrr
-    av = np.cross(np.einsum('bij,bj->bi', R, Ar), _EY)  # sum (kn - kt) rho x e_y
-    RAR = R @ Arr @ R.transpose(0, 2, 1)
-    VV = np.zeros_like(RAR)  # [e_y]x RAR [e_y]x^T
-    VV[:, 0, 0], VV[:, 0, 2] = RAR[:, 2, 2], -RAR[:, 2, 0]
-    VV[:, 2, 0], VV[:, 2, 2] = -RAR[:, 0, 2], RAR[:, 0, 0]
-    SP = _skew(RKtr)
-    J = np.zeros((len(c), 6, 6))
-    J[:, 0, 0] = J[:, 2, 2] = -bt.kt
-    J[:, 1, 1] = -kn.sum(1)
-    J[:, :3, 3:] = SP - _EY[None, :, None] * av[:, None, :]
-    J[:, 3:, :3] = -SP - av[:, :, None] * _EY[None, None, :]
-    trace = np.trace(Q1, axis1=1, axis2=2) + np.trace(RF, axis1=1, axis2=2)
-    J[:, 3:, 3:] = Q1 - VV + RF - trace[:, None, None] * np.eye(3)[None]
-    # the couple follows the plate: with dI = [dphi]x I - I [dphi]x, d(I a) = -[Ia]x dphi
-    # + I [a]x dphi and d(a^T I a) = 2 (Ia x a) . dphi; I [a]x = R I0 [R^T a]x R^T
-    for e in range(len(geom.moment_axis)):
-        a_e = geom.moment_axis[e]
-        te, se, ia = tau[:, e], s[:, e], Ia[:, e]
-        i_ax = R @ (geom.inertia @ _skew(ab[:, e])) @ R.transpose(0, 2, 1)
-        dIa = -_skew(ia) + i_ax
-        ds = 2.0 * np.cross(ia, a_e)
-        J[:, 3:, 3:] += (te / se)[:, None, None] * dIa - (te / se**2)[:, None, None] * ia[
-            :, :, None
-        ] * ds[:, None, :]
+    assert kn is not None
+    An = sh.r1.T @ kn  # sum kn r (3), sum kn
+    D = _sym(sh.rr.T @ kn) - s.ktrr  # sum (kn - kt) r r^T
+    Rn = _mv(R, An[:3])
+    DR0, DR2 = _mv(D, R0), _mv(D, R2)
+    Qxx = (R0 * DR0).sum(0)
+    Qxz = (R2 * DR0).sum(0)
+    Qzz = (R2 * DR2).sum(0)
+    J = np.zeros((6, 6, len(s)))
+    J[0, 0] = J[2, 2] = -s.kt
+    J[1, 1] = -An[3]
+    J[0, 4], J[0, 5] = -RKr[2], RKr[1]
+    J[1, 3], J[1, 5] = Rn[2], -Rn[0]
+    J[2, 3], J[2, 4] = -RKr[1], RKr[0]
+    # moment rows: (R w) x e_y
+    J[3, 1] = Rn[2]
+    J[5, 1] = -Rn[0]
+    J[3, 3] = -Rw[1] - Qzz
+    J[3, 4] = Rw[0]
+    J[3, 5] = Qxz
+    J[5, 3] = Qxz
+    J[5, 4] = Rw[2]
+    J[5, 5] = -Rw[1] - Qxx
+    # -(R Kr) x P c
+    J[3, 2] -= RKr[1]
+    J[4, 0] -= RKr[2]
+    J[4, 2] += RKr[0]
+    J[5, 0] += RKr[1]
+    p = (c[0], None, c[2])
+    vp = RKr[0] * c[0] + RKr[2] * c[2]
+    for i in range(3):
+        J[3 + i, 3 + i] += vp - (X[0, 0] + X[1, 1] + X[2, 2])
+        for j in (0, 2):
+            J[3 + i, 3 + j] -= RKr[i] * p[j]
+    # axial(R Krr)
+    J[3:, 3:] += X
+    if sh.load_xz:
+        for k in (0, 2):
+            v = _mv(R, s.g[k])
+            J[3:, 3 + k] += v
+            for i in range(3):
+                J[3 + i, 3 + i] -= v[k]
+    if Iw is not None:
+        for e, a in enumerate(sh.axes):
+            ia, te, se = Ia[e], s.tau[e], sa[e]
+            # Iw [a]x: column j = sum_k Iw[:, k] [a]x[k, j]
+            iax = np.stack(
+                [
+                    Iw[:, 1] * a[2] - Iw[:, 2] * a[1],
+                    Iw[:, 2] * a[0] - Iw[:, 0] * a[2],
+                    Iw[:, 0] * a[1] - Iw[:, 1] * a[0],
+                ],
+                1,
+            )
+            iax[0, 1] += ia[2]  # - [Ia]x
+            iax[0, 2] -= ia[1]
+            iax[1, 0] -= ia[2]
+            iax[1, 2] += ia[0]
+            iax[2, 0] += ia[1]
+            iax[2, 1] -= ia[0]
+            ds = 2.0 * np.stack(
+                [
+                    ia[1] * a[2] - ia[2] * a[1],
+                    ia[2] * a[0] - ia[0] * a[2],
+                    ia[0] * a[1] - ia[1] * a[0],
+                ]
+            )
+            J[3:, 3:] += (te / se) * iax - (te / (se * se)) * ia[:, None] * ds[None]
     return res, J, fn, delta
 
 
 def _solve3(A: FloatArray, b: FloatArray) -> FloatArray:
-    """(B, 3, 3) x = (B, 3) by cofactors (NaN where singular)."""
-    c00 = A[:, 1, 1] * A[:, 2, 2] - A[:, 1, 2] * A[:, 2, 1]
-    c01 = A[:, 1, 2] * A[:, 2, 0] - A[:, 1, 0] * A[:, 2, 2]
-    c02 = A[:, 1, 0] * A[:, 2, 1] - A[:, 1, 1] * A[:, 2, 0]
-    det = A[:, 0, 0] * c00 + A[:, 0, 1] * c01 + A[:, 0, 2] * c02
+    """(3, 3, B) x = (3, B) by cofactors (NaN where singular)."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
     inv = np.empty_like(A)
-    inv[:, 0, 0], inv[:, 1, 0], inv[:, 2, 0] = c00, c01, c02
-    inv[:, 0, 1] = A[:, 0, 2] * A[:, 2, 1] - A[:, 0, 1] * A[:, 2, 2]
-    inv[:, 0, 2] = A[:, 0, 1] * A[:, 1, 2] - A[:, 0, 2] * A[:, 1, 1]
-    inv[:, 1, 1] = A[:, 0, 0] * A[:, 2, 2] - A[:, 0, 2] * A[:, 2, 0]
-    inv[:, 1, 2] = A[:, 0, 2] * A[:, 1, 0] - A[:, 0, 0] * A[:, 1, 2]
-    inv[:, 2, 1] = A[:, 0, 1] * A[:, 2, 0] - A[:, 0, 0] * A[:, 2, 1]
-    inv[:, 2, 2] = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+    inv[0, 0], inv[1, 0], inv[2, 0] = c00, c01, c02
+    inv[0, 1] = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    inv[0, 2] = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    inv[1, 1] = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    inv[1, 2] = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    inv[2, 1] = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    inv[2, 2] = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
     with np.errstate(divide='ignore', invalid='ignore'):
-        return np.asarray(np.einsum('bij,bj->bi', inv, b) / det[:, None])
+        return np.asarray(_mv(inv, b) / det)
 
 
 def _newton_step(J: FloatArray, res: FloatArray) -> FloatArray:
-    """Solve J step = -res (B, 6): the translation block of J is diagonal, so eliminate it
+    """Solve J step = -res (6, B): the translation block of J is diagonal, so eliminate it
     (Schur complement on the rotation block). Non-finite where J is singular."""
     with np.errstate(divide='ignore', invalid='ignore'):
-        dinv = 1.0 / np.stack([J[:, 0, 0], J[:, 1, 1], J[:, 2, 2]], -1)  # (B, 3)
-        Jcp, Jpc = J[:, :3, 3:], J[:, 3:, :3]
-        schur = J[:, 3:, 3:] - Jpc @ (dinv[:, :, None] * Jcp)
-        rhs = -res[:, 3:] + np.einsum('bij,bj->bi', Jpc, dinv * res[:, :3])
-        dphi = _solve3(schur, rhs)
-        dc = dinv * (-res[:, :3] - np.einsum('bij,bj->bi', Jcp, dphi))
-    return np.concatenate([dc, dphi], axis=1)
+        dinv = 1.0 / np.stack([J[0, 0], J[1, 1], J[2, 2]])  # (3, B)
+        Jcp, Jpc = J[:3, 3:], J[3:, :3]
+        JpcD = Jpc * dinv[None]
+        schur = J[3:, 3:] - _mm(JpcD, Jcp)
+        dphi = _solve3(schur, _mv(JpcD, res[:3]) - res[3:])
+        dc = dinv * (-res[:3] - _mv(Jcp, dphi))
+    return np.concatenate([dc, dphi])
 
 
 def _norm(res: FloatArray, length: float) -> FloatArray:
-    return np.asarray(np.maximum(np.abs(res[:, :3]).max(1), np.abs(res[:, 3:]).max(1) / length))
+    return np.asarray(np.maximum(np.abs(res[:3]).max(0), np.abs(res[3:]).max(0) / length))
 
 
-#: configurations solved together; larger chunks spend their time in page faults of big
-#: temporaries, smaller ones in interpreter overhead
+#: configurations solved together (batch-last rows of this length)
 CHUNK = 2048
 
 
@@ -428,51 +562,50 @@ def solve(
     if not np.all(np.isfinite(u)):
         msg = 'inputs are not all finite'
         raise InputError(msg)
-    length = float(np.abs(geom.site_r).max()) or 1.0
-    scale = 1.0 + np.abs(u[:, geom.force_input]).sum(1)
-    scale += np.abs(u[:, geom.moment_input]).sum(1) / length
-    c = np.zeros((B, 3))
+    sh = _shared(geom)
+    sysall = _Sys.make(geom, sh, cv, u)
+    c = np.zeros((3, B))
     # start pressed evenly: every site on its first slope, not inside the lift-off blend
-    load = (u[:, geom.force_input, None] * geom.force_dir[None]).sum(1)
     k0 = cv.dk[:, :, 0].sum(1)
-    c[:, 1] = np.where(load[:, 1] < 0.0, load[:, 1] / np.maximum(k0, 1e-300), 0.0)
-    R = np.tile(np.eye(3), (B, 1, 1))
+    c[1] = np.where(sysall.fl[1] < 0.0, sysall.fl[1] / np.maximum(k0, 1e-300), 0.0)
+    R = np.zeros((3, 3, B))
+    R[0, 0] = R[1, 1] = R[2, 2] = 1.0
     if guess is not None and guess.converged.shape == (B,):
         ok = guess.converged
-        c[ok], R[ok] = guess.translation[ok], guess.rotation[ok]
-    st = _Chunk(
-        c,
-        R,
-        np.full((B, geom.n_sites), np.nan),
-        np.full((B, geom.n_sites), np.nan),
-        np.zeros(B, dtype=np.int64),
-        np.zeros(B, dtype=bool),
-        np.zeros(B, dtype=bool),
-    )
+        c[:, ok] = guess.translation[ok].T
+        R[:, :, ok] = guess.rotation[ok].transpose(1, 2, 0)
+    n_u = geom.n_sites
+    fn = np.full((n_u, B), np.nan)
+    delta = np.full((n_u, B), np.nan)
+    iterations = np.zeros(B, dtype=np.int64)
+    converged = np.zeros(B, dtype=bool)
+    stalled = np.zeros(B, dtype=bool)
     # rounds of a few iterations over chunks; the members still iterating after a round are
     # gathered into fewer chunks, so the slow tail does not pay per-call overhead per chunk
     pending = np.arange(B)
+    whole = True
     while len(pending):
-        budget = int(min(ROUND, max_iter - st.iterations[pending].max()))
+        budget = int(min(ROUND, max_iter - iterations[pending].max()))
         for k in range(0, len(pending), CHUNK):
             idx = pending[k : k + CHUNK]
-            part = _solve_chunk(
-                geom, cv.take(idx), u[idx], st.c[idx], st.R[idx], scale[idx], length, tol, budget
-            )
-            st.c[idx], st.R[idx], st.fn[idx], st.delta[idx] = part.c, part.R, part.fn, part.delta
-            st.iterations[idx] += part.iterations
-            st.converged[idx], st.stalled[idx] = part.converged, part.stalled
-        pending = pending[~st.converged[pending] & ~st.stalled[pending]]
-        pending = pending[st.iterations[pending] < max_iter]
-    nan = np.where(st.converged, 1.0, np.nan)
+            sub = sysall.take(idx) if not (whole and B <= CHUNK) else sysall
+            part = _solve_chunk(sh, sub, c[:, idx], R[:, :, idx], tol, budget)
+            c[:, idx], R[:, :, idx], fn[:, idx], delta[:, idx] = part.c, part.R, part.fn, part.delta
+            iterations[idx] += part.iterations
+            converged[idx], stalled[idx] = part.converged, part.stalled
+        whole = False
+        pending = pending[~converged[pending] & ~stalled[pending]]
+        pending = pending[iterations[pending] < max_iter]
+    nan = np.where(converged, 1.0, np.nan)
+    fnb = fn.T * nan[:, None]
     out = BatchResult(
-        translation=st.c * nan[:, None],
-        rotation=st.R * nan[:, None, None],
-        normal_force=st.fn * nan[:, None],
-        pressure=st.fn * nan[:, None] / geom.area[None],
-        delta=st.delta * nan[:, None],
-        iterations=st.iterations,
-        converged=st.converged,
+        translation=c.T * nan[:, None],
+        rotation=R.transpose(2, 0, 1) * nan[:, None, None],
+        normal_force=fnb,
+        pressure=fnb / geom.area[None],
+        delta=delta.T * nan[:, None],
+        iterations=iterations,
+        converged=converged,
     )
     if strict and not np.all(out.converged):
         idx = np.flatnonzero(~out.converged)
@@ -490,57 +623,58 @@ ROUND = 3
 
 @dataclass
 class _Chunk:
-    c: FloatArray  # (B, 3)
-    R: FloatArray  # (B, 3, 3)
-    fn: FloatArray  # (B, U)
-    delta: FloatArray  # (B, U)
+    c: FloatArray  # (3, B)
+    R: FloatArray  # (3, 3, B)
+    fn: FloatArray  # (U, B)
+    delta: FloatArray  # (U, B)
     iterations: NDArray[np.int64]  # (B,)
     converged: BoolArray  # (B,)
     stalled: BoolArray  # (B,) no step improves: no equilibrium reachable
 
 
 def _solve_chunk(
-    geom: Geometry,
-    cv: Curves,
-    u: FloatArray,
-    c: FloatArray,
-    R: FloatArray,
-    scale: FloatArray,
-    length: float,
-    tol: float,
-    max_iter: int,
+    sh: _Shared, sub: _Sys, c: FloatArray, R: FloatArray, tol: float, max_iter: int
 ) -> _Chunk:
     """Up to ``max_iter`` Newton iterations from (c, R) (copied)."""
-    B = len(cv)
+    B = len(sub)
     c, R = c.copy(), R.copy()
     iters = np.zeros(B, dtype=np.int64)
     converged = np.zeros(B, dtype=bool)
     stalled = np.zeros(B, dtype=bool)
-    fn = np.full((B, geom.n_sites), np.nan)
-    delta = np.full((B, geom.n_sites), np.nan)
+    n_u = sh.r.shape[0]
+    fn = np.full((n_u, B), np.nan)
+    delta = np.full((n_u, B), np.nan)
+    length = sh.length
 
     act = np.arange(B)
-    sub = _Batch.make(geom, cv, u)
-    res, J, f_a, d_a = _residual(geom, sub, c, R, True)
+    res, J, f_a, d_a = _residual(sh, sub, c, R, True)
     assert J is not None
     nrm = _norm(res, length)
     for it in range(max_iter + 1):
-        conv = nrm <= tol * scale[act]
-        fn[act[conv]], delta[act[conv]] = f_a[conv], d_a[conv]
-        converged[act[conv]] = True
+        conv = nrm <= tol * sub.scale
+        if conv.any():
+            ac = act[conv]
+            fn[:, ac], delta[:, ac] = f_a[:, conv], d_a[:, conv]
+            converged[ac] = True
         keep = np.flatnonzero(~conv)
         if it == max_iter or not len(keep):
             break
         if len(keep) < len(act):
-            act, res, J, nrm, sub = act[keep], res[keep], J[keep], nrm[keep], sub.take(keep)
+            act, res, J, nrm, sub = (
+                act[keep],
+                res[:, keep],
+                J[:, :, keep],
+                nrm[keep],
+                sub.take(keep),
+            )
         step = _newton_step(J, res)
-        finite = np.all(np.isfinite(step), axis=1)
-        step[~finite] = 0.0
-        c0, R0 = c[act], R[act]
+        finite = np.all(np.isfinite(step), axis=0)
+        step[:, ~finite] = 0.0
+        c0, R0 = c[:, act], R[:, :, act]
         # the full Newton step, with its Jacobian where it is taken
-        c1 = c0 + step[:, :3]
-        R1 = _exp(step[:, 3:]) @ R0
-        res1, J1, f1, d1 = _residual(geom, sub, c1, R1, True)
+        c1 = c0 + step[:3]
+        R1 = _mm(_exp_t(step[3:]), R0)
+        res1, J1, f1, d1 = _residual(sh, sub, c1, R1, True)
         assert J1 is not None
         n1 = _norm(res1, length)
         better = n1 < nrm
@@ -551,27 +685,27 @@ def _solve_chunk(
         for _ in range(30):
             if not len(pending):
                 break
-            al = alpha[pending, None]
-            c_t = c0[pending] + al * step[pending, :3]
-            R_t = _exp(al * step[pending, 3:]) @ R0[pending]
-            r_t, _, _, _ = _residual(geom, sub.take(pending), c_t, R_t, False)
-            ok = (_norm(r_t, length) < nrm[pending]) | (al[:, 0] < 1e-6)
-            c1[pending[ok]], R1[pending[ok]] = c_t[ok], R_t[ok]
+            al = alpha[pending]
+            c_t = c0[:, pending] + al * step[:3, pending]
+            R_t = _mm(_exp_t(al * step[3:, pending]), R0[:, :, pending])
+            r_t, _, _, _ = _residual(sh, sub.take(pending), c_t, R_t, False)
+            ok = (_norm(r_t, length) < nrm[pending]) | (al < 1e-6)
+            c1[:, pending[ok]], R1[:, :, pending[ok]] = c_t[:, ok], R_t[:, :, ok]
             better[pending[ok]] = True
             pending = pending[~ok]
             alpha[pending] *= 0.5
         redo = np.flatnonzero(better & ~full)
         if len(redo):
-            r2, J2, f2, d2 = _residual(geom, sub.take(redo), c1[redo], R1[redo], True)
+            r2, J2, f2, d2 = _residual(sh, sub.take(redo), c1[:, redo], R1[:, :, redo], True)
             assert J2 is not None
-            res1[redo], J1[redo], f1[redo], d1[redo] = r2, J2, f2, d2
+            res1[:, redo], J1[:, :, redo], f1[:, redo], d1[:, redo] = r2, J2, f2, d2
             n1[redo] = _norm(r2, length)
-        c[act], R[act] = c1, R1
+        c[:, act], R[:, :, act] = c1, R1
         iters[act] += 1
         stalled[act[~(finite & better)]] = True
         alive = np.flatnonzero(finite & better)
         res, J, nrm, f_a, d_a = res1, J1, n1, f1, d1
         if len(alive) < len(act):
-            act, res, J, nrm = act[alive], res[alive], J[alive], nrm[alive]
-            f_a, d_a, sub = f_a[alive], d_a[alive], sub.take(alive)
+            act, res, J, nrm = act[alive], res[:, alive], J[:, :, alive], nrm[alive]
+            f_a, d_a, sub = f_a[:, alive], d_a[:, alive], sub.take(alive)
     return _Chunk(c, R, fn, delta, iters, converged, stalled)
