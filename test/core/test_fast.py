@@ -78,3 +78,22 @@ def test_steady_state_equal_with_and_without_fast_path(monkeypatch: pytest.Monke
     monkeypatch.setattr(solvers, 'FAST_PATH', False)
     slow = solve_steady(m, u, history=History.zero(m))
     np.testing.assert_allclose(fast.q, slow.q, atol=1e-12)
+
+
+@pytest.mark.parametrize('k', range(5))
+def test_attachment_outputs_2d_equal_general_form(k: int) -> None:
+    from phrii_sim_node.outputs import _attachments, _attachments_2d
+
+    m = _models()[k]
+    rng = np.random.default_rng(300 + k)
+    for _ in range(10):
+        u = m.default_inputs()
+        for i, name in enumerate(m.input_names):
+            if name.startswith('angle:'):
+                u[i] = rng.uniform(-0.5, 0.5)
+        prep = prepare(m, u)
+        q = m.q_ref + rng.normal(0.0, 2e-3, m.n_dof)
+        t2, r2 = _attachments_2d(m, q, prep)
+        tg, rg = _attachments(m, q.reshape(-1, 2), prep)
+        np.testing.assert_allclose(t2, tg, atol=1e-15, rtol=0)
+        np.testing.assert_allclose(r2, rg, atol=1e-14, rtol=0)

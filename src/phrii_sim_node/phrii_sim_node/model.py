@@ -10,8 +10,10 @@ integrators and every tool built on them (one engine).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +24,7 @@ from .network import Material, Network, Site
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+T = TypeVar('T')
 
 #: smoothing half-width of force clips (friction bound, strap slack) [N]
 FORCE_SMOOTHING_N = 1e-4
@@ -607,21 +610,10 @@ def prepare(model: Model, u: FloatArray, fastened: FloatArray | None = None) -> 
         if t < 0.0:
             msg = f'strap "{name}" pretension {t} N is negative'
             raise InputError(msg)
-    angles = model.bone_angle_default.copy()
-    for b, i in enumerate(model.bone_angle_input):
-        if i >= 0:
-            angles[b] = u[i]
-    R, o = _bone_poses(model.dim, model.bone_parent, model.bone_origin, model.bone_axis, angles)
-    sb = model.site_bone
-    anchor = np.einsum('uij,uj->ui', R[sb], model.site_anchor) + o[sb]
-    normal = np.einsum('uij,uj->ui', R[sb], model.site_normal)
-    tangent = np.einsum('uij,ukj->uki', R[sb], model.site_tangent)
+    R, o, anchor, normal, tangent, fdir = _geometry(model, u)
     torque = np.abs(u[model.thickening_inputs]).sum() if len(model.thickening_inputs) else 0.0
     seg_pre = pretension[model.seg_strap]
-    fvec = (
-        np.einsum('fij,fj->fi', R[model.force_bone], model.force_dir)
-        * u[model.force_input][:, None]
-    )
+    fvec = fdir * u[model.force_input][:, None]
     if fastened is None:
         fastened = _fastened_lengths(model, u, R, o, anchor, normal, tangent, seg_pre)
     return Prepared(
@@ -640,6 +632,45 @@ def prepare(model: Model, u: FloatArray, fastened: FloatArray | None = None) -> 
     )
 
 
+def cached(model: Model, key: bytes, build: Callable[[], T]) -> T:
+    """``build()``, computed once per model and kept in ``model.cache`` under ``key``."""
+    hit = model.cache.get(key)
+    if hit is None:
+        hit = build()  # type: ignore[assignment]
+        model.cache[key] = hit  # type: ignore[assignment]
+    return hit  # type: ignore[return-value]
+
+
+def _geometry(model: Model, u: FloatArray) -> tuple[FloatArray, ...]:
+    """Bone poses and the world-frame site anchors, normals, tangents and force
+    directions for the angle inputs in ``u``; the last result is kept (a node at a
+    fixed angle, or a sweep over torque, computes it once)."""
+    angle_idx = cached(
+        model,
+        b'angle_inputs',
+        lambda: np.array([i for i in model.bone_angle_input if i >= 0], dtype=np.int64),
+    )
+    key = u[angle_idx].tobytes()
+    last: list[Any] = cached(model, b'geometry', lambda: [None, ()])
+    if last[0] == key:
+        return tuple(last[1])
+    angles = model.bone_angle_default.copy()
+    for b, i in enumerate(model.bone_angle_input):
+        if i >= 0:
+            angles[b] = u[i]
+    R, o = _bone_poses(model.dim, model.bone_parent, model.bone_origin, model.bone_axis, angles)
+    sb = model.site_bone
+    anchor = np.einsum('uij,uj->ui', R[sb], model.site_anchor) + o[sb]
+    normal = np.einsum('uij,uj->ui', R[sb], model.site_normal)
+    tangent = np.einsum('uij,ukj->uki', R[sb], model.site_tangent)
+    fdir = np.einsum('fij,fj->fi', R[model.force_bone], model.force_dir)
+    for a in (R, o, anchor, normal, tangent, fdir):
+        a.setflags(write=False)  # shared by every Prepared at these angles
+    out = (R, o, anchor, normal, tangent, fdir)
+    last[:] = [key, out]
+    return out
+
+
 def _fastened_lengths(
     model: Model,
     u: FloatArray,
@@ -653,7 +684,8 @@ def _fastened_lengths(
     if len(model.seg_i) == 0:
         return model.seg_l0
     key = np.concatenate([seg_pre, u[[i for i in model.bone_angle_input if i >= 0]]]).tobytes()
-    hit = model.cache.get(key)
+    table: dict[bytes, FloatArray] = model.cache.setdefault(b'fastened', {})  # type: ignore[arg-type,assignment]
+    hit = table.get(key)
     if hit is not None:
         return hit
     from .solvers import History, _newton
@@ -685,9 +717,9 @@ def _fastened_lengths(
     )
     P = eq.q.reshape(-1, model.dim)
     lengths = np.sqrt(((P[model.seg_j] - P[model.seg_i]) ** 2).sum(axis=1))
-    if len(model.cache) > 64:
-        model.cache.clear()
-    model.cache[key] = lengths
+    if len(table) > 64:
+        table.clear()
+    table[key] = lengths
     return np.asarray(lengths, dtype=float)
 
 

@@ -3,12 +3,13 @@ per-site forces, pressure and contact state, strap tensions (paper §2.2.1)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .model import Model, Prepared, contact_states
+from .model import Model, Prepared, cached, contact_states
 from .solvers import Equilibrium
 
 FloatArray = NDArray[np.float64]
@@ -95,20 +96,17 @@ def estimate(model: Model, eq: Equilibrium) -> Estimate:
     prep: Prepared | None = eq.prep
     assert prep is not None
     P = eq.q.reshape(-1, model.dim)
-    refs = reference_in_bone(model)
-    n_att = len(model.attachment_names)
-    trans = np.zeros((n_att, 3))
-    rot = np.zeros((n_att, 3))
-    for a, ids in enumerate(model.attachment_nodes):
-        b = model.attachment_bone[a]
-        cur = (P[ids] - prep.bone_o[b]) @ prep.bone_R[b]
-        ref = refs[a]
-        trans[a] = _pad3(cur.mean(axis=0) - ref.mean(axis=0))
-        rot[a] = _rotation(ref - ref.mean(axis=0), cur - cur.mean(axis=0))
+    if model.dim == 2:
+        trans, rot = _attachments_2d(model, eq.q, prep)
+    else:
+        trans, rot = _attachments(model, P, prep)
     f = eq.forces
     pressure = f.fn / model.site_area
     tension = np.zeros(len(model.strap_names))
-    np.maximum.at(tension, model.seg_strap, f.tension)
+    if len(tension):
+        t_seg = f.tension.tolist()
+        for k, segs in enumerate(_strap_segments(model)):
+            tension[k] = max((t_seg[s] for s in segs), default=0.0)
     return Estimate(
         translation=trans,
         rotation=rot,
@@ -120,3 +118,79 @@ def estimate(model: Model, eq: Equilibrium) -> Estimate:
         strap_tension=tension,
         peak_pressure=float(pressure.max(initial=0.0)),
     )
+
+
+def _strap_segments(model: Model) -> list[list[int]]:
+    seg_strap = model.seg_strap.tolist()
+    return cached(
+        model,
+        b'strap_segments',
+        lambda: [
+            [s for s, k in enumerate(seg_strap) if k == a] for a in range(len(model.strap_names))
+        ],
+    )
+
+
+def _attachments(model: Model, P: FloatArray, prep: Prepared) -> tuple[FloatArray, FloatArray]:
+    """Centroid displacement and best-fit rotation of each attachment in its bone frame."""
+    refs = reference_in_bone(model)
+    n_att = len(model.attachment_names)
+    trans = np.zeros((n_att, 3))
+    rot = np.zeros((n_att, 3))
+    for a, ids in enumerate(model.attachment_nodes):
+        b = model.attachment_bone[a]
+        cur = (P[ids] - prep.bone_o[b]) @ prep.bone_R[b]
+        ref = refs[a]
+        trans[a] = _pad3(cur.mean(axis=0) - ref.mean(axis=0))
+        rot[a] = _rotation(ref - ref.mean(axis=0), cur - cur.mean(axis=0))
+    return trans, rot
+
+
+_Row = tuple[list[int], int, tuple[float, float], list[tuple[float, float]]]
+
+
+def _attachment_rows(model: Model) -> list[_Row]:
+    """Per attachment: node ids, bone, reference centroid and centred reference points."""
+    refs = reference_in_bone(model)
+    rows = []
+    for a, ids in enumerate(model.attachment_nodes):
+        mean = refs[a].mean(axis=0)
+        rows.append(
+            (
+                [int(i) for i in ids],
+                int(model.attachment_bone[a]),
+                (float(mean[0]), float(mean[1])),
+                [(float(x), float(y)) for x, y in refs[a] - mean],
+            )
+        )
+    return rows
+
+
+def _attachments_2d(model: Model, q: FloatArray, prep: Prepared) -> tuple[FloatArray, FloatArray]:
+    """:func:`_attachments` for a 2D model in Python floats (a few nodes per attachment;
+    tests check it equal to the general form)."""
+    hit = cached(model, b'attachments_2d', lambda: _attachment_rows(model))
+    Q = q.tolist()
+    Rs = prep.bone_R.tolist()
+    Os = prep.bone_o.tolist()
+    n_att = len(hit)
+    trans = np.zeros((n_att, 3))
+    rot = np.zeros((n_att, 3))
+    for a, (ids, b, (mx, my), ref_c) in enumerate(hit):
+        (r00, r01), (r10, r11) = Rs[b]
+        ox, oy = Os[b]
+        cur = []
+        for i in ids:
+            x, y = Q[2 * i] - ox, Q[2 * i + 1] - oy
+            cur.append((x * r00 + y * r10, x * r01 + y * r11))
+        k = len(cur)
+        cx = sum(c[0] for c in cur) / k
+        cy = sum(c[1] for c in cur) / k
+        cross = dot = 0.0
+        for (rx, ry), (px, py) in zip(ref_c, cur, strict=True):
+            px, py = px - cx, py - cy
+            cross += rx * py - ry * px
+            dot += rx * px + ry * py
+        trans[a, 0], trans[a, 1] = cx - mx, cy - my
+        rot[a, 2] = math.atan2(cross, dot)
+    return trans, rot

@@ -28,7 +28,16 @@ from .fast import applies as fast_applies
 from .fast import evaluate_static
 from .kernel import applies as kernel_applies
 from .kernel import newton as kernel_newton
-from .model import Forces, Model, Prepared, contact_states, evaluate, friction_bound, prepare
+from .model import (
+    Forces,
+    Model,
+    Prepared,
+    cached,
+    contact_states,
+    evaluate,
+    friction_bound,
+    prepare,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -143,14 +152,15 @@ def _update_history(model: Model, f: Forces, hist: History, factor: FloatArray) 
     # (delta < 0) it relaxes towards zero, so re-contact starts without a jump
     relax = hist.relax + (np.maximum(f.delta, 0.0) - hist.relax) * (1.0 - factor)
     slip = hist.slip.copy()
-    bound = friction_bound(model, f.fn)[:, None]
-    over = np.abs(f.f_trial) > bound
-    if np.any(over):
-        for u_, k_ in zip(*np.nonzero(over), strict=True):
-            target = math.copysign(float(bound[u_, 0]), float(f.f_trial[u_, k_]))
-            # displacement at which the elastic tangential force equals the bound
-            x = _invert_odd(model, int(u_), target)
-            slip[u_, k_] += float(f.ut[u_, k_]) - x
+    mu = cached(model, b'mu_list', lambda: model.mu.tolist())
+    fn = f.fn.tolist()
+    for u_, row in enumerate(f.f_trial.tolist()):
+        bound = mu[u_] * fn[u_] if math.isfinite(mu[u_]) else math.inf
+        for k_, trial in enumerate(row):
+            if abs(trial) > bound:
+                # displacement at which the elastic tangential force equals the bound
+                x = _invert_odd(model, u_, math.copysign(bound, trial))
+                slip[u_, k_] += float(f.ut[u_, k_]) - x
     return History(slip, relax)
 
 
