@@ -163,14 +163,13 @@ def test_jacobian_is_the_residual_derivative(
     c = rng.normal(0.0, 3e-4, (3, n))
     c[1] -= 1.5e-3
     R = bt._exp_t(rng.normal(0.0, 0.05, (3, n)))
-    _, J, _, _ = bt._residual(sh, sys_, c, R, True)
-    assert J is not None
+    J = bt._jacobian(sh, sys_, bt._residual(sh, sys_, c, R)[1])
     h = 1e-8
     row = np.abs(J).max(axis=(1, 2))[:, None]  # forces [N/m, N/rad], moments [N m/m, N m/rad]
     for j in range(6):
         e = np.zeros((6, n))
         e[j] = h
-        plus = bt._residual(sh, sys_, c + e[:3], bt._mm(bt._exp_t(e[3:]), R), False)[0]
-        minus = bt._residual(sh, sys_, c - e[:3], bt._mm(bt._exp_t(-e[3:]), R), False)[0]
+        plus = bt._residual(sh, sys_, c + e[:3], bt._mm(bt._exp_t(e[3:]), R))[0]
+        minus = bt._residual(sh, sys_, c - e[:3], bt._mm(bt._exp_t(-e[3:]), R))[0]
         err = np.abs(J[:, j] - (plus - minus) / (2 * h))
         assert np.all(err <= 1e-6 * row), (j, (err / row).max())

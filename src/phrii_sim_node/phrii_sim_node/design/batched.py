@@ -76,7 +76,7 @@ class Curves:
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
-    def take(self, index: NDArray[np.int64]) -> Curves:
+    def take(self, index: NDArray[np.int64] | slice) -> Curves:
         return Curves(self.x[index], self.dk[index], self.kt[index])
 
 
@@ -270,6 +270,7 @@ class _Shared:
     length: float  # plate size for the moment norm [m]
 
 
+_EY = np.array([0.0, 1.0, 0.0])
 _SYM = ((0, 3, 4), (3, 1, 5), (4, 5, 2))  # (6, B) unique entries -> 3 x 3 positions
 
 
@@ -304,74 +305,120 @@ def _shared(geom: Geometry) -> _Shared:
     )
 
 
-@dataclass
 class _Sys:
-    """Per configuration (batch last): the normal curves, either one slope ``k`` (U, B)
-    from zero deflection or breakpoints ``x`` and slope increments ``dk`` (J, U, B); the
-    tangential springs' sums over sites (kt (B,), sum kt r (3, B), sum kt r r^T (3, 3, B));
-    the loads: their total force (3, B), ``g`` (3, 3, B) with ``g[k] = sum_l u_l dir_lk r_l``
-    (their moment is ``sum_k (R g[k]) x e_k``), the couples ``tau`` (E, B)."""
+    """Per configuration (batch last), packed in one (K, B) array so that a subset is one
+    gather: the normal curves, either one slope ``k`` (U, B) from zero deflection or
+    breakpoints ``x`` and slope increments ``dk`` (J, U, B); the tangential springs' sums
+    over sites (kt (B,), sum kt r (3, B), sum kt r r^T (3, 3, B)); the loads: their total
+    force (3, B), ``g`` (3, 3, B) with ``g[k] = sum_l u_l dir_lk r_l`` (their moment is
+    ``sum_k (R g[k]) x e_k``), the couples ``tau`` (E, B); the residual's scale (B,)
+    (1 + the loads); ``fk`` (3, B) the constant part of the net force, loads + sum kt r."""
 
-    k: FloatArray | None
-    x: FloatArray | None
-    dk: FloatArray | None
-    kt: FloatArray
-    ktr: FloatArray
-    ktrr: FloatArray
-    fl: FloatArray
-    g: FloatArray
-    tau: FloatArray
-    scale: FloatArray  # (B,) the residual's scale (1 + the loads)
+    def __init__(self, data: FloatArray, n_sites: int, n_j: int, n_e: int) -> None:
+        self.data, self.shape = data, (n_sites, n_j, n_e)
+        B = data.shape[1]
+        o = 0
+
+        def rows(n: int, *shape: int) -> FloatArray:
+            nonlocal o
+            o += n
+            return np.asarray(data[o - n : o].reshape(*shape, B))
+
+        self.k: FloatArray | None = rows(n_sites, n_sites) if n_j == 0 else None
+        self.x: FloatArray | None = rows(n_j * n_sites, n_j, n_sites) if n_j else None
+        self.dk: FloatArray | None = rows(n_j * n_sites, n_j, n_sites) if n_j else None
+        self.kt = rows(1)
+        self.ktr = rows(3, 3)
+        self.ktrr = rows(9, 3, 3)
+        self.fl = rows(3, 3)
+        self.fk = rows(3, 3)
+        self.g = rows(9, 3, 3)
+        self.tau = rows(n_e, n_e)
+        self.scale = rows(1)
 
     def __len__(self) -> int:
-        return int(self.kt.shape[0])
+        return int(self.data.shape[1])
 
-    def take(self, i: NDArray[np.int64]) -> _Sys:
-        def t(a: FloatArray | None) -> FloatArray | None:
-            return None if a is None else np.ascontiguousarray(a[..., i])
-
-        return _Sys(
-            t(self.k),
-            t(self.x),
-            t(self.dk),
-            self.kt[i],
-            self.ktr[:, i],
-            self.ktrr[:, :, i],
-            self.fl[:, i],
-            self.g[:, :, i],
-            self.tau[:, i],
-            self.scale[i],
-        )
+    def take(self, i: NDArray[np.int64] | slice) -> _Sys:
+        return _Sys(np.ascontiguousarray(self.data[:, i]), *self.shape)
 
     @staticmethod
     def make(geom: Geometry, sh: _Shared, cv: Curves, u: FloatArray) -> _Sys:
         linear = cv.x.shape[2] == 1 and not np.any(cv.x)
+        n_u, n_j, n_e = geom.n_sites, 0 if linear else cv.x.shape[2], len(geom.moment_axis)
         kt = np.ascontiguousarray(cv.kt.T)  # (U, B)
         uf = u[:, geom.force_input].T  # (L, B)
         fl = geom.force_dir.T @ uf  # (3, B)
+        ktr = sh.r.T @ kt
         # g[k, j] = sum_l dir_lk r_lj u_l
-        g = np.einsum('lk,lj,lb->kjb', geom.force_dir, geom.force_r, uf)
+        g = np.einsum('lk,lj,lb->kjb', geom.force_dir, geom.force_r, uf).reshape(9, -1)
         scale = 1.0 + np.abs(uf).sum(0) + np.abs(u[:, geom.moment_input]).sum(1) / sh.length
-        return _Sys(
-            np.ascontiguousarray(cv.dk[:, :, 0].T) if linear else None,
-            None if linear else np.ascontiguousarray(cv.x.transpose(2, 1, 0)),
-            None if linear else np.ascontiguousarray(cv.dk.transpose(2, 1, 0)),
-            kt.sum(0),
-            sh.r.T @ kt,
-            _sym(sh.rr.T @ kt),
+        parts = (
+            [cv.dk[:, :, 0].T]
+            if linear
+            else [
+                cv.x.transpose(2, 1, 0).reshape(-1, len(u)),
+                cv.dk.transpose(2, 1, 0).reshape(-1, len(u)),
+            ]
+        )
+        parts += [
+            kt.sum(0)[None],
+            ktr,
+            _sym(sh.rr.T @ kt).reshape(9, -1),
             fl,
-            np.ascontiguousarray(g),
+            fl + ktr,
+            g,
             geom.moment_sign[:, None] * u[:, geom.moment_input].T,
-            scale,
+            scale[None],
+        ]
+        return _Sys(np.concatenate(parts), n_u, n_j, n_e)
+
+
+@dataclass
+class _Point:
+    """A state (c (3, B), R (3, 3, B)) and what its residual computed that its Jacobian
+    reuses: compressions and normal forces (U, B), R Kr (3, B), R w (3, B), R Krr
+    (3, 3, B), the couples' R^T a (E, 3, B), I a (E, 3, B), a^T I a (E, B), the tangential
+    loads' R g_x, R g_z (3, B) (empty without them)."""
+
+    c: FloatArray
+    R: FloatArray
+    delta: FloatArray
+    fn: FloatArray
+    RKr: FloatArray
+    Rw: FloatArray
+    X: FloatArray
+    b: FloatArray
+    Ia: FloatArray
+    sa: FloatArray
+    gxz: FloatArray
+
+    def take(self, i: NDArray[np.int64]) -> _Point:
+        return _Point(*(np.ascontiguousarray(a[..., i]) for a in self.fields()))
+
+    def put(self, i: NDArray[np.int64], other: _Point) -> None:
+        for a, o in zip(self.fields(), other.fields(), strict=True):
+            a[..., i] = o
+
+    def fields(self) -> tuple[FloatArray, ...]:
+        return (
+            self.c,
+            self.R,
+            self.delta,
+            self.fn,
+            self.RKr,
+            self.Rw,
+            self.X,
+            self.b,
+            self.Ia,
+            self.sa,
+            self.gxz,
         )
 
 
-def _residual(
-    sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray, jac: bool
-) -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray]:
-    """Net force and moment (about the centroid) on the plate, (6, B); its Jacobian
-    (6, 6, B) with respect to (translation, left rotation increment); normal forces and
-    compressions (U, B). State: translation ``c`` (3, B) [m], rotation ``R`` (3, 3, B).
+def _residual(sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray) -> tuple[FloatArray, _Point]:
+    """Net force and moment (about the centroid) on the plate, (6, B), at translation
+    ``c`` (3, B) [m] and rotation ``R`` (3, 3, B), and the point for :func:`_jacobian`.
 
     Site u at reference offset r moves by ``d = c + R r - r`` (compression ``-d_y``) and
     pushes the plate with ``f = fn(delta) e_y - kt P d`` (P: projection on the tangent
@@ -379,121 +426,124 @@ def _residual(
     ``(R sum fn r) x e_y``; the tangential springs ``-(R Kr) x P c + (R Krr (R^T e_y -
     e_y)) x e_y + axial(R Krr)`` (Kr = sum kt r, Krr = sum kt r r^T); the force loads
     ``sum_k (R g_k) x e_k``; the core's couple ``tau I a / (a^T I a)`` with I = R I0 R^T
-    the plate nodes' inertia-like tensor. Derivatives: d rho = dphi x rho,
-    d(R^T e_y) = R^T (e_y x dphi), dI = [dphi]x I - I [dphi]x.
+    the plate nodes' inertia-like tensor.
     """
     w = sh.w
-    R0, R1, R2 = R[0], R[1], R[2]  # rows of R: R^T e_x, R^T e_y, R^T e_z
-    delta = sh.ry - c[1] - sh.r @ R1  # (U, B)
+    B = len(s)
+    v = np.empty((4, B))
+    np.subtract(_EY[:, None], R[1], out=v[:3])  # e_y - R^T e_y
+    np.negative(c[1], out=v[3])
+    delta = sh.r1 @ v  # r_y - r . R^T e_y - c_y, (U, B)
     if s.k is not None:  # one slope from zero deflection: no breakpoint axis
-        rp, sl = _ramp(delta, w, jac)
-        fn = s.k * rp
-        kn = s.k * sl if sl is not None else None
+        fn = np.maximum(delta, 0.0)
+        fn *= s.k
+        if np.abs(delta).min() < w:  # the blend band of lift-off, rarely met: patched
+            band = np.abs(delta) < w
+            sb = (delta[band] + w) * (0.5 / w)
+            fn[band] = s.k[band] * (w * sb * sb)
     else:
         assert s.x is not None and s.dk is not None
-        rp, sl = _ramp(delta[None] - s.x, w, jac)
-        fn_raw = (s.dk * rp).sum(0)
-        fn = np.maximum(fn_raw, 0.0)  # the core's condition check: no tension (lift-off)
-        kn = (s.dk * sl).sum(0) * (fn_raw > 0.0) if sl is not None else None
+        rp, _ = _ramp(delta[None] - s.x, w)
+        fn = np.maximum((s.dk * rp).sum(0), 0.0)  # the core's check: no tension (lift-off)
     A = sh.r1.T @ fn  # sum fn r (3), sum fn
     RKr = _mv(R, s.ktr)
-    res = np.empty((6, len(s)))
-    res[0] = s.fl[0] + s.ktr[0] - RKr[0] - s.kt * c[0]
+    res = np.empty((6, B))
+    res[0:3:2] = s.fk[0:3:2] - RKr[0:3:2] - s.kt * c[0:3:2]
     res[1] = s.fl[1] + A[3]
-    res[2] = s.fl[2] + s.ktr[2] - RKr[2] - s.kt * c[2]
-    R1e = R1.copy()
-    R1e[1] -= 1.0
-    Rw = _mv(R, A[:3] + s.g[1] + _mv(s.ktrr, R1e))
+    Rw = _mv(R, A[:3] + s.g[1] - _mv(s.ktrr, v[:3]))
     X = _mm(R, s.ktrr)  # R Krr
     res[3] = X[1, 2] - X[2, 1] - Rw[2] - RKr[1] * c[2]
     res[4] = X[2, 0] - X[0, 2] + RKr[0] * c[2] - RKr[2] * c[0]
     res[5] = X[0, 1] - X[1, 0] + Rw[0] + RKr[1] * c[0]
+    gxz = np.empty((0, B))
     if sh.load_xz:
-        for k in (0, 2):
-            v = _mv(R, s.g[k])  # (R g_k) x e_k
-            if k == 0:
-                res[4] += v[2]
-                res[5] -= v[1]
-            else:
-                res[3] += v[1]
-                res[4] -= v[0]
-    Iw = None
-    if len(sh.axes):
-        Iw = _mm(_mm(R, np.broadcast_to(sh.inertia[:, :, None], R.shape)), R.transpose(1, 0, 2))
-        Ia = np.einsum('ijb,ej->eib', Iw, sh.axes)  # (E, 3, B)
-        sa = np.einsum('ei,eib->eb', sh.axes, Ia)
-        res[3:] += ((s.tau / sa)[:, None] * Ia).sum(0)
-    if not jac:
-        return res, None, fn, delta
-    assert kn is not None
+        gxz = np.concatenate([_mv(R, s.g[0]), _mv(R, s.g[2])])  # (R g_x) x e_x + (R g_z) x e_z
+        res[3] += gxz[4]
+        res[4] += gxz[2] - gxz[3]
+        res[5] -= gxz[1]
+    b = np.tensordot(sh.axes, R, axes=(1, 0))  # R^T a, (E, 3, B)
+    h = sh.inertia @ b  # I0 R^T a
+    sa = (b * h).sum(1)  # a^T I a, (E, B)
+    Ia = np.stack([_mv(R, he) for he in h]) if len(h) else h  # I a, (E, 3, B)
+    if len(h):
+        res[3:] += (s.tau[:, None] / sa[:, None] * Ia).sum(0)
+    return res, _Point(c, R, delta, fn, RKr, Rw, X, b, Ia, sa, gxz)
+
+
+def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> FloatArray:
+    """The residual's Jacobian (6, 6, B) with respect to (translation, left rotation
+    increment), at a point :func:`_residual` evaluated. Derivatives: d rho = dphi x rho,
+    d(R^T e_y) = R^T (e_y x dphi), dI = [dphi]x I - I [dphi]x; the translation block is
+    diagonal and the moment rows' translation block is the force rows' rotation block
+    transposed."""
+    w = sh.w
+    c, R, delta, RKr, Rw, X = pt.c, pt.R, pt.delta, pt.RKr, pt.Rw, pt.X
+    B = len(s)
+    R0, R2 = R[0], R[2]
+    if s.k is not None:
+        kn = np.where(delta > 0.0, s.k, 0.0)
+        if np.abs(delta).min() < w:
+            band = np.abs(delta) < w
+            kn[band] = s.k[band] * ((delta[band] + w) * (0.5 / w))
+    else:
+        assert s.x is not None and s.dk is not None
+        rp, sl = _ramp(delta[None] - s.x, w, True)
+        assert sl is not None
+        kn = (s.dk * sl).sum(0) * ((s.dk * rp).sum(0) > 0.0)
     An = sh.r1.T @ kn  # sum kn r (3), sum kn
-    D = _sym(sh.rr.T @ kn) - s.ktrr  # sum (kn - kt) r r^T
+    D = _sym(sh.rr.T @ kn)
+    D -= s.ktrr  # sum (kn - kt) r r^T
     Rn = _mv(R, An[:3])
     DR0, DR2 = _mv(D, R0), _mv(D, R2)
-    Qxx = (R0 * DR0).sum(0)
-    Qxz = (R2 * DR0).sum(0)
-    Qzz = (R2 * DR2).sum(0)
-    J = np.zeros((6, 6, len(s)))
+    Qxz = (R2 * DR0).sum(0)  # (R D R^T)_xz
+    J = np.zeros((6, 6, B))
+    # force rows (the moment rows' translation block is their transpose)
     J[0, 0] = J[2, 2] = -s.kt
     J[1, 1] = -An[3]
     J[0, 4], J[0, 5] = -RKr[2], RKr[1]
     J[1, 3], J[1, 5] = Rn[2], -Rn[0]
     J[2, 3], J[2, 4] = -RKr[1], RKr[0]
-    # moment rows: (R w) x e_y
-    J[3, 1] = Rn[2]
-    J[5, 1] = -Rn[0]
-    J[3, 3] = -Rw[1] - Qzz
-    J[3, 4] = Rw[0]
-    J[3, 5] = Qxz
-    J[5, 3] = Qxz
-    J[5, 4] = Rw[2]
-    J[5, 5] = -Rw[1] - Qxx
-    # -(R Kr) x P c
-    J[3, 2] -= RKr[1]
-    J[4, 0] -= RKr[2]
-    J[4, 2] += RKr[0]
-    J[5, 0] += RKr[1]
-    p = (c[0], None, c[2])
-    vp = RKr[0] * c[0] + RKr[2] * c[2]
-    for i in range(3):
-        J[3 + i, 3 + i] += vp - (X[0, 0] + X[1, 1] + X[2, 2])
-        for j in (0, 2):
-            J[3 + i, 3 + j] -= RKr[i] * p[j]
-    # axial(R Krr)
-    J[3:, 3:] += X
+    J[3:, :3] = J[:3, 3:].transpose(1, 0, 2)
+    # moment rows: axial(R Krr), -(R Kr) x P c, (R w) x e_y
+    Jr = J[3:, 3:]
+    Jr[...] = X
+    diag = (RKr[0] * c[0] + RKr[2] * c[2]) - (X[0, 0] + X[1, 1] + X[2, 2])
+    Jr[0, 0] += diag - Rw[1] - (R2 * DR2).sum(0)
+    Jr[1, 1] += diag
+    Jr[2, 2] += diag - Rw[1] - (R0 * DR0).sum(0)
+    Jr[0, 1] += Rw[0]
+    Jr[2, 1] += Rw[2]
+    Jr[0, 2] += Qxz
+    Jr[2, 0] += Qxz
+    Jr[:, 0] -= RKr * c[0]
+    Jr[:, 2] -= RKr * c[2]
     if sh.load_xz:
-        for k in (0, 2):
-            v = _mv(R, s.g[k])
-            J[3:, 3 + k] += v
+        for k, gk in ((0, pt.gxz[:3]), (2, pt.gxz[3:])):
+            Jr[:, k] += gk
             for i in range(3):
-                J[3 + i, 3 + i] -= v[k]
-    if Iw is not None:
-        for e, a in enumerate(sh.axes):
-            ia, te, se = Ia[e], s.tau[e], sa[e]
-            # Iw [a]x: column j = sum_k Iw[:, k] [a]x[k, j]
-            iax = np.stack(
-                [
-                    Iw[:, 1] * a[2] - Iw[:, 2] * a[1],
-                    Iw[:, 2] * a[0] - Iw[:, 0] * a[2],
-                    Iw[:, 0] * a[1] - Iw[:, 1] * a[0],
-                ],
-                1,
-            )
-            iax[0, 1] += ia[2]  # - [Ia]x
-            iax[0, 2] -= ia[1]
-            iax[1, 0] -= ia[2]
-            iax[1, 2] += ia[0]
-            iax[2, 0] += ia[1]
-            iax[2, 1] -= ia[0]
-            ds = 2.0 * np.stack(
-                [
-                    ia[1] * a[2] - ia[2] * a[1],
-                    ia[2] * a[0] - ia[0] * a[2],
-                    ia[0] * a[1] - ia[1] * a[0],
-                ]
-            )
-            J[3:, 3:] += (te / se) * iax - (te / (se * se)) * ia[:, None] * ds[None]
-    return res, J, fn, delta
+                Jr[i, i] -= gk[k]
+    for e, a in enumerate(sh.axes):
+        # d(I a) = -[I a]x dphi + N dphi, N = R I0 [R^T a]x R^T: N e_j = R I0 (b x R^T e_j)
+        be, ia, se = pt.b[e], pt.Ia[e], pt.sa[e]
+        V = np.empty((3, 3, B))  # V[j] = b x (row j of R)
+        V[:, 0] = be[1] * R[:, 2] - be[2] * R[:, 1]
+        V[:, 1] = be[2] * R[:, 0] - be[0] * R[:, 2]
+        V[:, 2] = be[0] * R[:, 1] - be[1] * R[:, 0]
+        N = _mm(R, (sh.inertia @ V).transpose(1, 0, 2))
+        N[0, 1] += ia[2]  # - [I a]x
+        N[0, 2] -= ia[1]
+        N[1, 0] -= ia[2]
+        N[1, 2] += ia[0]
+        N[2, 0] += ia[1]
+        N[2, 1] -= ia[0]
+        ds = 2.0 * np.stack(  # d(a^T I a) = 2 (I a x a) . dphi
+            [ia[1] * a[2] - ia[2] * a[1], ia[2] * a[0] - ia[0] * a[2], ia[0] * a[1] - ia[1] * a[0]]
+        )
+        ts = s.tau[e] / se
+        N *= ts
+        N -= (ts / se) * ia[:, None] * ds[None]
+        Jr += N
+    return J
 
 
 def _solve3(A: FloatArray, b: FloatArray) -> FloatArray:
@@ -532,7 +582,7 @@ def _norm(res: FloatArray, length: float) -> FloatArray:
 
 
 #: configurations solved together (batch-last rows of this length)
-CHUNK = 2048
+CHUNK = 8192
 
 
 def solve(
@@ -563,47 +613,50 @@ def solve(
         msg = 'inputs are not all finite'
         raise InputError(msg)
     sh = _shared(geom)
-    sysall = _Sys.make(geom, sh, cv, u)
-    c = np.zeros((3, B))
+    # state, batch first; members without an equilibrium end NaN
+    c = np.zeros((B, 3))
     # start pressed evenly: every site on its first slope, not inside the lift-off blend
+    press = (u[:, geom.force_input] * geom.force_dir[None, :, 1]).sum(1)
     k0 = cv.dk[:, :, 0].sum(1)
-    c[1] = np.where(sysall.fl[1] < 0.0, sysall.fl[1] / np.maximum(k0, 1e-300), 0.0)
-    R = np.zeros((3, 3, B))
-    R[0, 0] = R[1, 1] = R[2, 2] = 1.0
+    c[:, 1] = np.where(press < 0.0, press / np.maximum(k0, 1e-300), 0.0)
+    R = np.zeros((B, 3, 3))
+    R[:, 0, 0] = R[:, 1, 1] = R[:, 2, 2] = 1.0
     if guess is not None and guess.converged.shape == (B,):
         ok = guess.converged
-        c[:, ok] = guess.translation[ok].T
-        R[:, :, ok] = guess.rotation[ok].transpose(1, 2, 0)
-    n_u = geom.n_sites
-    fn = np.full((n_u, B), np.nan)
-    delta = np.full((n_u, B), np.nan)
+        c[ok], R[ok] = guess.translation[ok], guess.rotation[ok]
+    fn = np.full((B, geom.n_sites), np.nan)
+    delta = np.full((B, geom.n_sites), np.nan)
     iterations = np.zeros(B, dtype=np.int64)
     converged = np.zeros(B, dtype=bool)
     stalled = np.zeros(B, dtype=bool)
-    # rounds of a few iterations over chunks; the members still iterating after a round are
-    # gathered into fewer chunks, so the slow tail does not pay per-call overhead per chunk
-    pending = np.arange(B)
-    whole = True
-    while len(pending):
-        budget = int(min(ROUND, max_iter - iterations[pending].max()))
-        for k in range(0, len(pending), CHUNK):
-            idx = pending[k : k + CHUNK]
-            sub = sysall.take(idx) if not (whole and B <= CHUNK) else sysall
-            part = _solve_chunk(sh, sub, c[:, idx], R[:, :, idx], tol, budget)
-            c[:, idx], R[:, :, idx], fn[:, idx], delta[:, idx] = part.c, part.R, part.fn, part.delta
+    # rounds of a few iterations over chunks (the first over contiguous slices); the members
+    # still iterating after a round are gathered into fewer chunks, so the slow tail does not
+    # pay per-call overhead per chunk
+    pending: NDArray[np.int64] | None = None
+    while pending is None or len(pending):
+        n = B if pending is None else len(pending)
+        budget = ROUND if pending is None else int(min(ROUND, max_iter - iterations[pending].max()))
+        for k in range(0, n, CHUNK):
+            idx: slice | NDArray[np.int64] = (
+                slice(k, min(k + CHUNK, B)) if pending is None else pending[k : k + CHUNK]
+            )
+            sub = _Sys.make(geom, sh, cv.take(idx), u[idx])
+            part = _solve_chunk(sh, sub, c[idx].T, R[idx].transpose(1, 2, 0), tol, budget)
+            c[idx], R[idx] = part.c.T, part.R.transpose(2, 0, 1)
+            done = np.flatnonzero(part.converged)
+            at = np.arange(B)[idx][done]
+            fn[at], delta[at] = part.fn[:, done].T, part.delta[:, done].T
             iterations[idx] += part.iterations
             converged[idx], stalled[idx] = part.converged, part.stalled
-        whole = False
-        pending = pending[~converged[pending] & ~stalled[pending]]
-        pending = pending[iterations[pending] < max_iter]
-    nan = np.where(converged, 1.0, np.nan)
-    fnb = fn.T * nan[:, None]
+        pending = np.flatnonzero(~converged & ~stalled & (iterations < max_iter))
+    c[~converged] = np.nan
+    R[~converged] = np.nan
     out = BatchResult(
-        translation=c.T * nan[:, None],
-        rotation=R.transpose(2, 0, 1) * nan[:, None, None],
-        normal_force=fnb,
-        pressure=fnb / geom.area[None],
-        delta=delta.T * nan[:, None],
+        translation=c,
+        rotation=R,
+        normal_force=fn,
+        pressure=fn / geom.area[None],
+        delta=delta,
         iterations=iterations,
         converged=converged,
     )
@@ -625,8 +678,8 @@ ROUND = 3
 class _Chunk:
     c: FloatArray  # (3, B)
     R: FloatArray  # (3, 3, B)
-    fn: FloatArray  # (U, B)
-    delta: FloatArray  # (U, B)
+    fn: FloatArray  # (U, B) where converged
+    delta: FloatArray  # (U, B) where converged
     iterations: NDArray[np.int64]  # (B,)
     converged: BoolArray  # (B,)
     stalled: BoolArray  # (B,) no step improves: no equilibrium reachable
@@ -635,77 +688,89 @@ class _Chunk:
 def _solve_chunk(
     sh: _Shared, sub: _Sys, c: FloatArray, R: FloatArray, tol: float, max_iter: int
 ) -> _Chunk:
-    """Up to ``max_iter`` Newton iterations from (c, R) (copied)."""
+    """Up to ``max_iter`` Newton iterations from (c, R). The Jacobian is computed only
+    where a step is taken; members leave the working set when they converge or stall."""
     B = len(sub)
-    c, R = c.copy(), R.copy()
-    iters = np.zeros(B, dtype=np.int64)
-    converged = np.zeros(B, dtype=bool)
-    stalled = np.zeros(B, dtype=bool)
-    n_u = sh.r.shape[0]
-    fn = np.full((n_u, B), np.nan)
-    delta = np.full((n_u, B), np.nan)
+    out = _Chunk(
+        np.empty((3, B)),
+        np.empty((3, 3, B)),
+        np.empty((sh.r.shape[0], B)),
+        np.empty((sh.r.shape[0], B)),
+        np.zeros(B, dtype=np.int64),
+        np.zeros(B, dtype=bool),
+        np.zeros(B, dtype=bool),
+    )
     length = sh.length
 
+    def leave(i: NDArray[np.int64], pt: _Point) -> None:
+        out.c[:, act[i]], out.R[:, :, act[i]] = pt.c[:, i], pt.R[:, :, i]
+
     act = np.arange(B)
-    res, J, f_a, d_a = _residual(sh, sub, c, R, True)
-    assert J is not None
+    res, pt = _residual(sh, sub, np.ascontiguousarray(c), np.ascontiguousarray(R))
     nrm = _norm(res, length)
+    scale = sub.scale
     for it in range(max_iter + 1):
-        conv = nrm <= tol * sub.scale
+        conv = nrm <= tol * scale
         if conv.any():
-            ac = act[conv]
-            fn[:, ac], delta[:, ac] = f_a[:, conv], d_a[:, conv]
-            converged[ac] = True
-        keep = np.flatnonzero(~conv)
-        if it == max_iter or not len(keep):
-            break
-        if len(keep) < len(act):
-            act, res, J, nrm, sub = (
+            i = np.flatnonzero(conv)
+            leave(i, pt)
+            out.fn[:, act[i]], out.delta[:, act[i]] = pt.fn[:, i], pt.delta[:, i]
+            out.converged[act[i]] = True
+            if len(i) == len(act):
+                break
+            keep = np.flatnonzero(~conv)
+            act, res, nrm, pt, sub = (
                 act[keep],
                 res[:, keep],
-                J[:, :, keep],
                 nrm[keep],
+                pt.take(keep),
                 sub.take(keep),
             )
-        step = _newton_step(J, res)
+            scale = sub.scale
+        if it == max_iter:
+            leave(np.arange(len(act)), pt)
+            break
+        step = _newton_step(_jacobian(sh, sub, pt), res)
         finite = np.all(np.isfinite(step), axis=0)
         step[:, ~finite] = 0.0
-        c0, R0 = c[:, act], R[:, :, act]
-        # the full Newton step, with its Jacobian where it is taken
-        c1 = c0 + step[:3]
-        R1 = _mm(_exp_t(step[3:]), R0)
-        res1, J1, f1, d1 = _residual(sh, sub, c1, R1, True)
-        assert J1 is not None
+        # the full Newton step
+        res1, pt1 = _residual(sh, sub, pt.c + step[:3], _mm(_exp_t(step[3:]), pt.R))
         n1 = _norm(res1, length)
         better = n1 < nrm
-        full = better.copy()
-        # backtracking for the others (residual only, then one Jacobian at the point taken)
+        # backtracking for the others (residual only)
         alpha = np.full(len(act), 0.5)
         pending = np.flatnonzero(~better & finite)
         for _ in range(30):
             if not len(pending):
                 break
             al = alpha[pending]
-            c_t = c0[:, pending] + al * step[:3, pending]
-            R_t = _mm(_exp_t(al * step[3:, pending]), R0[:, :, pending])
-            r_t, _, _, _ = _residual(sh, sub.take(pending), c_t, R_t, False)
-            ok = (_norm(r_t, length) < nrm[pending]) | (al < 1e-6)
-            c1[:, pending[ok]], R1[:, :, pending[ok]] = c_t[:, ok], R_t[:, :, ok]
-            better[pending[ok]] = True
-            pending = pending[~ok]
+            c_t = pt.c[:, pending] + al * step[:3, pending]
+            R_t = _mm(_exp_t(al * step[3:, pending]), pt.R[:, :, pending])
+            r_t, pt_t = _residual(sh, sub.take(pending), c_t, R_t)
+            n_t = _norm(r_t, length)
+            ok = np.flatnonzero((n_t < nrm[pending]) | (al < 1e-6))
+            if len(ok):
+                pt1.put(pending[ok], pt_t.take(ok))
+                res1[:, pending[ok]], n1[pending[ok]] = r_t[:, ok], n_t[ok]
+                better[pending[ok]] = True
+            pending = np.delete(pending, ok)
             alpha[pending] *= 0.5
-        redo = np.flatnonzero(better & ~full)
-        if len(redo):
-            r2, J2, f2, d2 = _residual(sh, sub.take(redo), c1[:, redo], R1[:, :, redo], True)
-            assert J2 is not None
-            res1[:, redo], J1[:, :, redo], f1[:, redo], d1[:, redo] = r2, J2, f2, d2
-            n1[redo] = _norm(r2, length)
-        c[:, act], R[:, :, act] = c1, R1
-        iters[act] += 1
-        stalled[act[~(finite & better)]] = True
-        alive = np.flatnonzero(finite & better)
-        res, J, nrm, f_a, d_a = res1, J1, n1, f1, d1
-        if len(alive) < len(act):
-            act, res, J, nrm = act[alive], res[:, alive], J[:, :, alive], nrm[alive]
-            f_a, d_a, sub = f_a[:, alive], d_a[:, alive], sub.take(alive)
-    return _Chunk(c, R, fn, delta, iters, converged, stalled)
+        out.iterations[act] += 1
+        moved = finite & better
+        if not moved.all():  # no step improves: no equilibrium reachable from here
+            i = np.flatnonzero(~moved)
+            leave(i, pt)
+            out.stalled[act[i]] = True
+            keep = np.flatnonzero(moved)
+            act, res1, n1, pt1, sub = (
+                act[keep],
+                res1[:, keep],
+                n1[keep],
+                pt1.take(keep),
+                sub.take(keep),
+            )
+            scale = sub.scale
+            if not len(act):
+                break
+        res, nrm, pt = res1, n1, pt1
+    return out
