@@ -45,8 +45,10 @@ MIN_SAMPLES = 3
 #: model steps along ramps and (with relaxation) in holds [s]
 RAMP_DT_S = 0.02
 HOLD_DT_S = 0.05
-#: every how many motion-capture instants the model steps along ramps
+#: every how many motion-capture instants the model steps along ramps, and everywhere
+#: when it relaxes in time
 RAMP_EVERY = 4
+RELAX_EVERY = 2
 
 
 @dataclass(frozen=True)
@@ -318,11 +320,13 @@ def model_times(
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Times the model is solved at, and which of them are compared with the measurement.
 
-    The response depends on the path (slip is history), so the model follows it: an
-    instant just before and just after every event, steps of ``ramp_dt`` along ramps,
-    and, when the model relaxes in time, steps of at most ``hold_dt`` in holds (the
-    backward-Euler step of the relaxation). At constant input and without relaxation a
-    hold needs no further steps: its state does not change.
+    The response depends on the path (slip and relaxation are history), so the model
+    follows the estimator's steps (the motion-capture instants): those just before and
+    after every event, every :data:`RAMP_EVERY`-th along ramps and, when the model relaxes
+    in time, every :data:`RELAX_EVERY`-th throughout. At constant input and without
+    relaxation a hold needs no further steps: its state does not change. Without
+    motion-capture instants (``points.mocap_t`` empty) the steps are ``ramp_dt`` along
+    ramps and at most ``hold_dt`` elsewhere when relaxing.
     """
     t0, t1 = points.t[0], points.t[-1]
     grid = points.mocap_t
@@ -334,11 +338,18 @@ def model_times(
         extra = [grid[near]]
         for a, b in points.ramps:
             extra.append(grid[(grid > a) & (grid < b)][::RAMP_EVERY])
+        if relaxation:
+            # the Maxwell branch is coupled to the equilibrium, so its backward-Euler path
+            # depends on the step: 50 ms steps missed the estimator's 10 ms path by 1.2 sigma
+            # rms (tau 0.37 s), every 2nd instant by 0.3 sigma
+            extra.append(grid[::RELAX_EVERY])
     else:
         extra = [points.events - 1e-3, points.events + 1e-3]
         for a, b in points.ramps:
             extra.append(np.arange(a + ramp_dt, b, ramp_dt))
-    cand = np.concatenate(extra)
+    # an instant near an event may also be a ramp instant: each is solved once (a repeated
+    # time would be a zero-length step)
+    cand = np.unique(np.concatenate(extra))
     cand = cand[(cand > t0) & (cand < t1)]
     t_all = np.r_[points.t, cand]
     is_pt = np.r_[np.ones(points.n, dtype=bool), np.zeros(len(cand), dtype=bool)]

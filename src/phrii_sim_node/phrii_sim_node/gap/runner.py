@@ -137,7 +137,8 @@ def solve_sequence(
                 uk = prev.u + (ui - prev.u) * (slip_dt / (t - t_prev))
                 prev = _solve(model, uk, prev, slip_dt, None)
                 t_prev += slip_dt
-        dt = None if prev is None else (t - t_prev if t > t_prev else None)
+        # a repeated time is a zero-length step (history held), not a relaxed steady state
+        dt = None if prev is None else max(t - t_prev, 0.0)
         w = warm[i] if warm is not None and i < len(warm) else None
         prev = _solve(model, ui, prev, dt, w)
         eqs.append(prev)
