@@ -57,7 +57,7 @@ def main() -> None:
         for kind in sweep.PROFILES
         for g in gradients
     ]
-    rows = [itf.site_curves(plate, kd, kp, stack) for kp in pads]
+    rows = itf.interface_curves(plate, kd, np.stack(pads), stack)
     pg, b, m = (
         a.ravel()
         for a in np.meshgrid(
@@ -75,11 +75,7 @@ def main() -> None:
         return models[i]
 
     geom = batched.geometry(model(0))
-    cv = batched.Curves(
-        np.stack([r[0] for r in rows])[pg],
-        np.stack([r[1] for r in rows])[pg],
-        np.stack([r[2] for r in rows])[pg],
-    )
+    cv = rows.take(pg)
     u = geom.inputs(bias_force=biases[b], external_force=1.0, external_moment=moments[m])
 
     best = np.inf

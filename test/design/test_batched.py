@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from phrii_sim_node.curves import PiecewiseLinear
 from phrii_sim_node.design import batched as bt
 from phrii_sim_node.design import interface as itf
 from phrii_sim_node.errors import ConfigError, SolverError
@@ -173,3 +174,52 @@ def test_jacobian_is_the_residual_derivative(
         minus = bt._residual(sh, sys_, c - e[:3], bt._mm(bt._exp_t(-e[3:]), R))[0]
         err = np.abs(J[:, j] - (plus - minus) / (2 * h))
         assert np.all(err <= 1e-6 * row), (j, (err / row).max())
+
+
+@pytest.mark.parametrize(
+    'stack', [itf.Stack(), PIECEWISE, itf.Stack(tangential_ratio=0.2)], ids=['linear', 'pw', 'kt']
+)
+def test_curve_builder_equals_the_compiled_curves(
+    write_map: Callable[..., Path], rng: np.random.Generator, stack: itf.Stack
+) -> None:
+    smap = itf.load_stiffness_map(write_map(k_mean=rng.uniform(540.0, 1590.0, (3, 5)), rng=rng))
+    plate = itf.plate_from_map(smap, 0.05, 0.02)
+    kp = rng.uniform(200.0, 4000.0, (3, plate.n))
+    compiled = bt.curves(
+        [
+            compile_model(parse_network(itf.interface_network_doc(plate, smap.k_mean, k, stack)))
+            for k in kp
+        ]
+    )
+    built = itf.interface_curves(plate, smap.k_mean, kp, stack)  # (n,) against (3, n)
+    for a, b in ((built.x, compiled.x), (built.dk, compiled.dk), (built.kt, compiled.kt)):
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=0.0)
+    one = itf.site_curves(plate, smap.k_mean, kp[1], stack)
+    np.testing.assert_array_equal(one[1], built.dk[1])
+    # per site: the curve of one point is the series of its two layers
+    curve, kt = itf.point_curves(smap.k_mean[0], kp[0, 0], plate.area_m2[0], stack)
+    k_eff = smap.k_mean[0] * kp[0, 0] / (smap.k_mean[0] + kp[0, 0])
+    assert curve.k[0] == pytest.approx(k_eff, rel=1e-12)
+    assert kt == pytest.approx(stack.tangential_ratio * k_eff, rel=1e-12)
+    with pytest.raises(ConfigError, match='must be positive'):
+        itf.point_curves(0.0, 100.0, 1e-4, stack)
+    with pytest.raises(ConfigError, match='do not broadcast'):
+        itf.interface_curves(plate, smap.k_mean, kp[:, :3], stack)
+    with pytest.raises(ConfigError, match='tangential'):
+        bt.Curves.from_sites([[curve]], [[1.0, 2.0]])
+    with pytest.raises(ConfigError, match='zero deflection'):
+        bt.Curves.from_sites([[PiecewiseLinear((1e-3,), (100.0,))]], [[1.0]])
+
+
+def test_pure_couple_adds_no_force(
+    write_map: Callable[..., Path], rng: np.random.Generator
+) -> None:
+    """The moment input is a couple: with the bias alone pressing, the normal forces sum to
+    the bias whatever the moment (the tangential springs carry no normal force)."""
+    models = _models(write_map, rng, 4)
+    geom = bt.geometry(models[0])
+    moment = np.array([0.0, 0.01, -0.02, 0.03])
+    bias = np.array([1.5, 1.5, 2.5, 3.0])
+    res = bt.solve(geom, bt.curves(models), geom.inputs(bias_force=bias, external_moment=moment))
+    assert res.converged.all()
+    np.testing.assert_allclose(res.normal_force.sum(axis=1), bias, rtol=1e-11)

@@ -61,6 +61,10 @@ def test_design_yaml_loads_and_reproduces_peak(
     )
     est = estimate(model, eq)
     np.testing.assert_allclose(est.peak_pressure, ach['peak_pressure_pa'], rtol=1e-9)
+    plate0 = itf.read_padding_profile(doc['padding_profile'])[0]
+    ends = np.isin(plate0.station, [0, plate0.station.max()])
+    lifted = [~(est.normal_force[ends & (plate0.station == s)] > 0).any() for s in (0, 4)]
+    assert ach['tipped'] == any(lifted)
     # the padding profile section rebuilds the same network
     plate, kd, kp, stack = itf.read_padding_profile(doc['padding_profile'])
     again = itf.interface_network_doc(plate, kd, kp, stack, name='design_interface')

@@ -90,6 +90,25 @@ def test_pareto_front_and_weighted_choice(grid_sweep: sweep.Sweep) -> None:
         sweep.weighted_choice([], 0.5)
 
 
+def test_tipped_flags_an_end_lifted_off(grid_sweep: sweep.Sweep) -> None:
+    """Uniform support, stations at x_s: an end station lifts off where the bias-plus-load
+    S falls below N M x_end / sum x^2 (linear pressure over N equal points), i.e. 100 M
+    on this 3 x 5 grid (x = 0, +-10, +-20 mm)."""
+    spec = grid_sweep.spec
+    tip = grid_sweep.tipped[0, 0]  # uniform profile: (Nb, Nf, Nm)
+    assert not tip[:, :, 0].any()  # no moment: full contact
+    step = spec.bias_n[1] - spec.bias_n[0]
+    for fi, mi in ((2, 2), (2, 3), (1, 4), (0, 3)):
+        s = spec.bias_n + spec.forces_n[fi]
+        switch = 100.0 * spec.moments_nm[mi]
+        held = grid_sweep.held[0, 0, :, fi, mi]
+        assert tip[(s < switch - step) & held, fi, mi].all()
+        assert not tip[s > switch + step, fi, mi].any()
+        # the optimum bias (Eq. 4, 80 M) is tipped: the discrete optimum lets the end go
+        bi = int(np.argmin(np.abs(spec.bias_n - grid_sweep.optimum_bias()[0, 0, fi, mi])))
+        assert tip[bi, fi, mi]
+
+
 def test_tipping_is_not_held(uniform: tuple[itf.Plate, np.ndarray, batched.Geometry]) -> None:
     plate, kd, geom = uniform
     spec = sweep.SweepSpec(
@@ -100,6 +119,7 @@ def test_tipping_is_not_held(uniform: tuple[itf.Plate, np.ndarray, batched.Geome
     )
     s = sweep.run_sweep(plate, kd, spec, STACK, geom)
     assert s.held[0, 0, :, 0, 0].tolist() == [False, True]
+    assert s.tipped[0, 0, 0, 0, 0]  # pivoting on its last station
     assert np.isnan(s.peak_pressure[0, 0, 0, 0, 0])
 
 

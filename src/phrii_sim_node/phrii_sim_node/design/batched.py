@@ -14,11 +14,13 @@ Tests hold it equal to ``solve_steady`` on random cases.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from ..curves import PiecewiseLinear
 from ..errors import ConfigError, InputError, SolverError
 from ..model import Model
 
@@ -78,6 +80,44 @@ class Curves:
 
     def take(self, index: NDArray[np.int64] | slice) -> Curves:
         return Curves(self.x[index], self.dk[index], self.kt[index])
+
+    @staticmethod
+    def from_sites(
+        normal: Sequence[Sequence[PiecewiseLinear]], tangential_n_per_m: ArrayLike
+    ) -> Curves:
+        """Curves of B configurations from each site's own curves, without compiling a
+        network: ``normal[b][u]`` the force-deflection curve [N, m] of site u (as the core
+        holds a site: its layers in series, e.g. :func:`~phrii_sim_node.curves.series` of
+        layer curves scaled by thickness and area, first breakpoint at zero deflection),
+        ``tangential_n_per_m`` (B, U) the linear tangential stiffness [N/m]. Padded as the
+        core pads its compiled curves (breakpoints at 1e9 m with no slope change)."""
+        kt = np.asarray(tangential_n_per_m, dtype=float)
+        n_b = len(normal)
+        n_u = len(normal[0]) if n_b else 0
+        if n_b == 0 or kt.shape != (n_b, n_u) or any(len(row) != n_u for row in normal):
+            msg = (
+                f'Curves.from_sites: {n_b} configurations of {n_u} sites need tangential '
+                f'stiffnesses of shape ({n_b}, {n_u}), got {kt.shape}'
+            )
+            raise ConfigError(msg)
+        if not (np.all(np.isfinite(kt)) and np.all(kt > 0.0)):
+            msg = 'Curves.from_sites: tangential stiffnesses must be positive and finite [N/m]'
+            raise ConfigError(msg)
+        width = max(len(c.x) for row in normal for c in row)
+        x = np.full((n_b, n_u, width), 1e9)
+        dk = np.zeros((n_b, n_u, width))
+        for b, row in enumerate(normal):
+            for i, c in enumerate(row):
+                if c.x[0] != 0.0 or c.k[0] <= 0.0:
+                    msg = (
+                        f'Curves.from_sites: configuration {b} site {i}: a normal curve starts '
+                        f'at zero deflection with a positive slope, got x0 = {c.x[0]} m, '
+                        f'k0 = {c.k[0]} N/m'
+                    )
+                    raise ConfigError(msg)
+                x[b, i, : len(c.x)] = c.x
+                dk[b, i, : len(c.k)] = np.diff(np.asarray(c.k), prepend=0.0)
+        return Curves(x, dk, kt)
 
 
 def geometry(model: Model) -> Geometry:

@@ -385,6 +385,7 @@ def _achieved(
         'displacement_m': d,
         'rotation_rad': float(loaded.rotation[0, 2]),
         'points_lifted_off': int((loaded.normal_force == 0.0).sum()),
+        'tipped': bool(sweep.tipped(plate, loaded.normal_force[None])[0]),
         'pressure_pa': {pid: float(p) for pid, p in zip(plate.ids, loaded.pressure, strict=True)},
     }
 

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from ..curves import PiecewiseLinear, series
 from ..errors import ConfigError
 from ..yamlio import load_yaml
+from .batched import Curves
 
 FloatArray = NDArray[np.float64]
 
@@ -495,35 +496,61 @@ def interface_network_doc(
     }
 
 
+def point_curves(
+    k_dorsum_n_per_m: float, k_phri_n_per_m: float, area_m2: float, stack: Stack = Stack()
+) -> tuple[PiecewiseLinear, float]:
+    """One point's curves as the core compiles them from :func:`interface_network_doc`:
+    the normal force-deflection curve [N, m] (the dorsum and padding layers, scaled by
+    thickness and area, in series) and the tangential stiffness [N/m]. The per-site
+    builder; :func:`interface_curves` stacks them for the batched path."""
+    kd, kp, area = float(k_dorsum_n_per_m), float(k_phri_n_per_m), float(area_m2)
+    if not (kd > 0.0 and kp > 0.0 and area > 0.0 and math.isfinite(kd + kp + area)):
+        msg = (
+            f'point_curves: k_dorsum {kd} N/m, k_pHRI {kp} N/m and area {area} m^2 must be '
+            'positive and finite'
+        )
+        raise ConfigError(msg)
+    hd, hp = stack.dorsum_thickness_m, stack.padding_thickness_m
+    dorsum = PiecewiseLinear((0.0,), (kd * hd / area,)).scaled(hd, area)
+    pad = PiecewiseLinear(
+        stack.padding_strain, tuple(kp * hp / area * r for r in stack.padding_ratio)
+    )
+    k_t = stack.tangential_ratio * kd * kp / (kd + kp)
+    shear = PiecewiseLinear((0.0,), (k_t * hp / area,)).scaled(hp, area)
+    return series([dorsum, pad.scaled(hp, area)]), float(series([shear]).k[0])
+
+
+def interface_curves(
+    plate: Plate, k_dorsum_n_per_m: FloatArray, k_phri_n_per_m: FloatArray, stack: Stack = Stack()
+) -> Curves:
+    """The batched path's curves for B configurations of this plate without compiling
+    networks: ``k_dorsum`` and ``k_pHRI`` per point, (n,) or (B, n) [N/m], broadcast
+    against each other. Equal to :func:`~.batched.curves` of the compiled networks."""
+    kd = np.asarray(k_dorsum_n_per_m, dtype=float)
+    kp = np.asarray(k_phri_n_per_m, dtype=float)
+    try:
+        kd, kp = np.broadcast_arrays(np.atleast_2d(kd), np.atleast_2d(kp))
+    except ValueError as err:
+        msg = f'interface_curves: k_dorsum {kd.shape} and k_pHRI {kp.shape} do not broadcast'
+        raise ConfigError(msg) from err
+    normal, kt = [], np.empty(kd.shape)
+    for b in range(len(kd)):
+        _check_stiffness('k_dorsum', kd[b], plate.n)
+        _check_stiffness('k_pHRI', kp[b], plate.n)
+        row = [point_curves(kd[b, i], kp[b, i], plate.area_m2[i], stack) for i in range(plate.n)]
+        normal.append([c for c, _ in row])
+        kt[b] = [k for _, k in row]
+    return Curves.from_sites(normal, kt)
+
+
 def site_curves(
     plate: Plate, k_dorsum_n_per_m: FloatArray, k_phri_n_per_m: FloatArray, stack: Stack = Stack()
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The normal and tangential curves the core compiles for these points, without
-    compiling a network: breakpoints (n, J) [m] and slope increments (n, J) [N/m], padded
-    as the core pads them, and the tangential stiffness (n,) [N/m]. Built with the core's
-    own curve arithmetic (layer curves scaled by thickness and area, then in series)."""
-    kd = _check_stiffness('k_dorsum', k_dorsum_n_per_m, plate.n)
-    kp = _check_stiffness('k_pHRI', k_phri_n_per_m, plate.n)
-    hd, hp = stack.dorsum_thickness_m, stack.padding_thickness_m
-    normal = []
-    kt = np.empty(plate.n)
-    for i in range(plate.n):
-        area = float(plate.cell_m[i, 0] * plate.cell_m[i, 1])
-        dorsum = PiecewiseLinear((0.0,), (float(kd[i]) * hd / area,)).scaled(hd, area)
-        pad = PiecewiseLinear(
-            stack.padding_strain, tuple(float(kp[i]) * hp / area * r for r in stack.padding_ratio)
-        )
-        normal.append(series([dorsum, pad.scaled(hp, area)]))
-        k_t = stack.tangential_ratio * kd[i] * kp[i] / (kd[i] + kp[i])
-        shear = PiecewiseLinear((0.0,), (float(k_t) * hp / area,)).scaled(hp, area)
-        kt[i] = series([shear]).k[0]
-    width = max(len(c.x) for c in normal)
-    x = np.full((plate.n, width), 1e9)
-    dk = np.zeros((plate.n, width))
-    for i, c in enumerate(normal):
-        x[i, : len(c.x)] = c.x
-        dk[i, : len(c.k)] = np.diff(np.asarray(c.k), prepend=0.0)
-    return x, dk, kt
+    """The normal and tangential curves the core compiles for these points (one
+    configuration): breakpoints (n, J) [m] and slope increments (n, J) [N/m], padded as
+    the core pads them, and the tangential stiffness (n,) [N/m]."""
+    cv = interface_curves(plate, k_dorsum_n_per_m, k_phri_n_per_m, stack)
+    return cv.x[0], cv.dk[0], cv.kt[0]
 
 
 # ---------------------------------------------------------------- the padding profile section

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError, InputError
 from . import analytic, batched
-from .interface import Plate, Stack, site_curves
+from .interface import Plate, Stack, interface_curves
 
 FloatArray = NDArray[np.float64]
 PROFILES = ('linear', 'hyperbolic')
@@ -117,6 +117,7 @@ class Sweep:
     displacement: FloatArray  # (P, G, Nb, Nf, Nm) [m], NaN where not held
     rotation: FloatArray  # (P, G, Nb, Nf, Nm) about the lateral axis [rad]
     held: NDArray[np.bool_]  # converged and in contact at two or more axial stations
+    tipped: NDArray[np.bool_]  # converged with an end station lifted off (see tipped())
     evaluations: int  # interface solves done
 
     def optimum_bias(self) -> FloatArray:
@@ -143,6 +144,19 @@ def _stations_in_contact(plate: Plate, fn: FloatArray) -> NDArray[np.int64]:
     return np.asarray((touching[:, :, None] & onehot[None]).any(axis=1).sum(axis=1))
 
 
+def tipped(plate: Plate, fn: FloatArray) -> NDArray[np.bool_]:
+    """(B,): the plate has lost contact at an end, i.e. no point of its first or of its
+    last axial station carries a normal force (``fn`` (B, U) [N]; rows with NaN, not
+    converged, are not tipped). Under a moment the optimum bias is usually tipped: Eq. 4
+    puts the resultant L/4 from the centre, and on a uniform support full contact ends at
+    L/6."""
+    fn = np.asarray(fn, dtype=float)
+    on = np.nan_to_num(fn) > 0.0
+    last = int(plate.station.max())
+    lifted = ~on[:, plate.station == 0].any(axis=1) | ~on[:, plate.station == last].any(axis=1)
+    return np.asarray(np.isfinite(fn).all(axis=1) & lifted)
+
+
 def end_points(plate: Plate) -> FloatArray:
     """(2, 3) [m] the plate's ends on its axis, in the network's frame."""
     half = plate.length_m / 2.0
@@ -156,9 +170,10 @@ def evaluate(
     bias: FloatArray,
     force: FloatArray,
     moment: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Peak pressure [Pa], relative displacement [m], rotation [rad] and held flag for a
-    batch of configurations (B,), each solved loaded and under the bias alone."""
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
+    """Peak pressure [Pa], relative displacement [m], rotation [rad], held and tipped
+    flags (:func:`tipped`, loaded) for a batch of configurations (B,), each solved loaded
+    and under the bias alone."""
     u = geom.inputs(bias_force=bias, external_force=force, external_moment=moment)
     loaded = batched.solve(geom, cv, u)
     ref = batched.solve(geom, cv, geom.inputs(bias_force=bias))
@@ -169,7 +184,7 @@ def evaluate(
     held &= _stations_in_contact(plate, np.nan_to_num(loaded.normal_force)) >= 2
     peak = np.where(held, loaded.peak_pressure, np.nan)
     rot = np.where(held, loaded.rotation_vector[:, 2], np.nan)
-    return peak, np.where(held, disp, np.nan), rot, held
+    return peak, np.where(held, disp, np.nan), rot, held, tipped(plate, loaded.normal_force)
 
 
 def run_sweep(
@@ -188,13 +203,9 @@ def run_sweep(
         )
         for kind in spec.profiles
     )
-    rows = [site_curves(plate, k_dorsum, pd.k_phri, stack) for per in pads for pd in per]
-    width = max(r[0].shape[1] for r in rows)
-    x = np.full((len(rows), plate.n, width), 1e9)
-    dk = np.zeros((len(rows), plate.n, width))
-    for i, (xi, dki, _) in enumerate(rows):
-        x[i, :, : xi.shape[1]], dk[i, :, : dki.shape[1]] = xi, dki
-    kt = np.stack([r[2] for r in rows])
+    rows = interface_curves(
+        plate, k_dorsum, np.stack([pd.k_phri for per in pads for pd in per]), stack
+    )
     n_pg, nb, nf, nm = len(rows), len(spec.bias_n), len(spec.forces_n), len(spec.moments_nm)
     pg, b, f, m = np.meshgrid(
         np.arange(n_pg), np.arange(nb), np.arange(nf), np.arange(nm), indexing='ij'
@@ -203,9 +214,8 @@ def run_sweep(
     if np.any(spec.bias_n[b] + spec.forces_n[f] <= 0.0):
         msg = 'every bias + external force must press the plate on (> 0 N)'
         raise InputError(msg)
-    cv = batched.Curves(x[pg], dk[pg], kt[pg])
-    peak, disp, rot, held = evaluate(
-        geom, plate, cv, spec.bias_n[b], spec.forces_n[f], spec.moments_nm[m]
+    peak, disp, rot, held, tip = evaluate(
+        geom, plate, rows.take(pg), spec.bias_n[b], spec.forces_n[f], spec.moments_nm[m]
     )
     shape = (len(spec.profiles), len(spec.gradients), nb, nf, nm)
     return Sweep(
@@ -216,6 +226,7 @@ def run_sweep(
         disp.reshape(shape),
         rot.reshape(shape),
         held.reshape(shape),
+        tip.reshape(shape),
         2 * len(pg),
     )
 
@@ -339,14 +350,9 @@ def peak_pressure_spread(
     kd = np.vstack(
         [k_mean[None], sample_dorsum(k_mean, k_std, n_samples, np.random.default_rng(seed))]
     )
-    rows = [site_curves(plate, k, k_phri, stack) for k in kd]
-    cv = batched.Curves(
-        np.stack([r[0] for r in rows]),
-        np.stack([r[1] for r in rows]),
-        np.stack([r[2] for r in rows]),
-    )
+    cv = interface_curves(plate, kd, k_phri, stack)
     n = len(kd)
-    peak, _, _, _ = evaluate(
+    peak, *_ = evaluate(
         geom, plate, cv, np.full(n, bias_n), np.full(n, force_n), np.full(n, moment_nm)
     )
     return Spread(float(peak[0]), peak[1:], seed)
