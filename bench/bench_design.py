@@ -12,9 +12,11 @@ bias forces x moments, at F_L = 1 N. The same configurations are solved
   (one compiled model per profile, warm-started along the sweep), on an evenly spaced
   subset of ``--loop`` configurations, whose rate stands for the whole sweep.
 
-Reported: evaluations per second of each, their ratio (the loop is the baseline,
-measured in this run), the end-to-end sweep rate (curves, loaded and bias-only solves,
-metrics), and the largest difference between the two solvers on the subset.
+Reported: evaluations per second of each (batched: best and median wall time of
+``--repeat`` runs, and per CPU second, which a shared machine disturbs less), their ratio
+(the loop is the baseline, measured in this run), the end-to-end sweep rate (curves,
+loaded and bias-only solves, metrics), and the largest difference between the two solvers
+on the subset.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--configs', type=int, default=100_000, help='batched sweep size')
     ap.add_argument('--loop', type=int, default=200, help='configurations solved in the loop')
-    ap.add_argument('--repeat', type=int, default=3, help='batched timings (best is kept)')
+    ap.add_argument('--repeat', type=int, default=5, help='batched timings (best and median)')
     args = ap.parse_args()
 
     smap = itf.load_stiffness_map(REPO / 'config' / 'dorsum_map_example.yaml')
@@ -78,11 +80,13 @@ def main() -> None:
     cv = rows.take(pg)
     u = geom.inputs(bias_force=biases[b], external_force=1.0, external_moment=moments[m])
 
-    best = np.inf
+    walls, cpus = [], []
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = batched.solve(geom, cv, u)
-        best = min(best, time.perf_counter() - t0)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    best = min(walls)
     rate_batched = n / best
 
     # the loop baseline over the general solver, on an evenly spaced subset of the sweep
@@ -123,6 +127,10 @@ def main() -> None:
         f'batched solve:        {rate_batched:12,.0f} evaluations/s  ({best:.3f} s, best of '
         f'{args.repeat}; {np.mean(res.iterations):.2f} Newton iterations on average, '
         f'{res.converged.mean():.1%} converged)'
+    )
+    print(
+        f'  median of {args.repeat}:       {n / np.median(walls):12,.0f} evaluations/s wall, '
+        f'{n / min(cpus):,.0f} per CPU second (best; the machine may be shared)'
     )
     print(
         f'loop of solve_steady: {rate_loop:12,.1f} evaluations/s  ({len(subset)} of them in '

@@ -223,3 +223,20 @@ def test_pure_couple_adds_no_force(
     res = bt.solve(geom, bt.curves(models), geom.inputs(bias_force=bias, external_moment=moment))
     assert res.converged.all()
     np.testing.assert_allclose(res.normal_force.sum(axis=1), bias, rtol=1e-11)
+
+
+def test_warm_start_from_a_guess(write_map: Callable[..., Path], rng: np.random.Generator) -> None:
+    models = _models(write_map, rng, 6)
+    geom = bt.geometry(models[0])
+    cv = bt.curves(models)
+    u = geom.inputs(bias_force=2.0, external_force=1.0, external_moment=rng.uniform(0, 0.03, 6))
+    cold = bt.solve(geom, cv, u)
+    u2 = u.copy()
+    u2[:, geom.input_names.index('bias_force')] += 0.01
+    warm = bt.solve(geom, cv, u2, guess=cold)
+    again = bt.solve(geom, cv, u2)
+    assert warm.converged.all() and np.all(warm.iterations <= again.iterations)
+    np.testing.assert_allclose(warm.pressure, again.pressure, rtol=1e-9, atol=1e-9 * 1e4)
+    same = bt.solve(geom, cv, u, guess=cold)  # at the solution already: no step
+    assert np.all(same.iterations == 0)
+    np.testing.assert_array_equal(same.pressure, cold.pressure)
