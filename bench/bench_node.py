@@ -26,7 +26,13 @@ HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
 
 
-def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, int, int]:
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux /proc)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, int, int, float]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -91,6 +97,7 @@ def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, 
         got.clear()
         sent: list[int] = []
         n = int(rate * seconds)
+        cpu0 = cpu_seconds(proc.pid)
         t0 = time.perf_counter()
         for i in range(n):
             due = t0 + i / rate
@@ -106,9 +113,10 @@ def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, 
             sent.append(j.header.stamp.sec * 1_000_000_000 + j.header.stamp.nanosec)
             tq.publish(j)
         time.sleep(1.0)
+        cpu = cpu_seconds(proc.pid) - cpu0
         skipped = len(set(sent) - got)
         a = np.array(lat) if lat else np.array([np.nan])
-        return float(np.median(a)), float(np.percentile(a, 99)), skipped, n
+        return float(np.median(a)), float(np.percentile(a, 99)), skipped, n, cpu / n
     finally:
         ex.shutdown()
         node.destroy_node()
@@ -128,14 +136,15 @@ def main() -> int:
         'passthrough': [sys.executable, str(HERE / 'passthrough_node.py')],
         'sim_node': [str(BIN / 'sim_node')],
     }
-    results: dict[str, dict[float, tuple[float, float, int, int]]] = {k: {} for k in targets}
+    results: dict[str, dict[float, tuple[float, float, int, int, float]]] = {k: {} for k in targets}
     for rate in args.rates:
         for name, cmd in targets.items():
             results[name][rate] = run_one(cmd, rate, args.seconds)
-            med, p99, sk, n = results[name][rate]
+            med, p99, sk, n, cpu = results[name][rate]
             print(
                 f'{name:12s} {rate:6.0f} Hz: latency median {med * 1e3:6.2f} ms, '
-                f'p99 {p99 * 1e3:6.2f} ms, skipped {sk}/{n}',
+                f'p99 {p99 * 1e3:6.2f} ms, skipped {sk}/{n}, '
+                f'process CPU {cpu * 1e6:5.0f} us per input',
                 flush=True,
             )
     for rate in args.rates:

@@ -3,6 +3,7 @@ offline model, and every bad input named on /diagnostics with the node still ans
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import signal
@@ -261,5 +262,59 @@ def test_bad_inputs_are_named_and_the_node_keeps_answering(ros_env: dict[str, st
         assert live.poses[-1].header.frame_id == 'metacarpal'
         assert press.valid and all(math.isfinite(p) for p in press.pressure)
         assert all(np.isfinite([v.z for v in good.rotation]))
+    finally:
+        live.close()
+
+
+def test_burst_faster_than_solving_answers_newest_and_counts_skipped(
+    ros_env: dict[str, str],
+) -> None:
+    """Inputs published back to back, faster than the node solves: every output is for a
+    newer input than the one before (it never works through a backlog), the newest input
+    is answered, and what was taken but not solved is counted as skipped."""
+    live = LiveNode(ros_env)
+    try:
+        straps = ['proximal_strap', 'distal_strap']
+        live.tension(1.0, straps, [3.0, 3.0])
+        live.spin_until(lambda: False, 0.3)
+        live.tension(1.0, straps, [3.0, 3.0])
+        assert live.torque(1.001, 0.1, retry=True).valid
+        live.tension(1.9, straps, [3.0, 3.0])
+        live.spin_until(lambda: False, 0.3)
+        first = len(live.disp)
+        n = 300
+        stamps = [2.0 + 1e-4 * i for i in range(n)]
+        for i, t in enumerate(stamps):
+            m = live.JointState()
+            live._stamp(m, t)
+            m.name, m.effort = ['index_mcp'], [0.1 + 0.3 * i / n]
+            live.tq.publish(m)  # no spinning in between: as fast as Python publishes
+        last = (2, round((stamps[-1] - 2.0) * 1e9))
+        assert live.spin_until(
+            lambda: any((d.header.stamp.sec, d.header.stamp.nanosec) == last for d in live.disp),
+            20,
+        ), 'the newest input was not answered'
+        outs = live.disp[first:]
+        got = [d.header.stamp.sec + 1e-9 * d.header.stamp.nanosec for d in outs]
+        assert all(b > a for a, b in itertools.pairwise(got)), 'answered out of order'
+        assert all(d.valid for d in outs)
+
+        # the next periodic diagnostics after the newest input was answered
+        seen = len(live.diag)
+
+        def counters() -> dict[str, str] | None:
+            for d in live.diag[seen:]:
+                kv = {v.key: v.value for v in d.status[0].values}
+                if 'skipped_inputs' in kv:
+                    return kv
+            return None
+
+        assert live.spin_until(lambda: counters() is not None, 10)
+        kv = counters()
+        assert kv is not None
+        skipped = int(kv['skipped_inputs'])
+        # every burst input the node took was either answered or counted as skipped
+        assert len(outs) + skipped <= n
+        assert skipped > 0 and len(outs) < n, (skipped, len(outs))
     finally:
         live.close()

@@ -12,7 +12,8 @@ module only converts messages.
 from __future__ import annotations
 
 import math
-import threading
+import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, Vector3
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -141,6 +143,8 @@ class SimNode(Node):
         self.color_max = float(p['pressure_color_max'])
         self.marker_period = float(p['marker_period'])
         self._last_marker = -math.inf
+        self._last_warning = -math.inf
+        self._reference_frames = [self.model.bone_names[b] for b in self.model.attachment_bone]
         self.get_logger().info(
             f'model {path} ({self.model.network.name}), mode {mode}'
             + (f', dorsum calibrated to {p["dorsum_map"]}' if overrides else '')
@@ -162,19 +166,32 @@ class SimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', out_qos)
         self.tf = self._tf_broadcaster()
 
-        # Inputs are taken on the executor thread and handed to one worker that always
-        # solves the newest torque input; an input replaced before it was solved is
-        # counted as skipped. So the node never queues without bound and never falls
-        # behind by more than one input.
-        self._lock = threading.Condition()  # guards the pending input only
-        self._live_lock = threading.Lock()  # guards the estimator state
-        self._pending: tuple[float, float | None, Any] | None = None
-        self._stop = False
-        self.create_subscription(JointState, '/maestro/mcp_torque', self._on_torque, in_qos)
-        self.create_subscription(StrapTension, '/maestro/strap_tension', self._on_tension, in_qos)
-        self.create_timer(float(p['diagnostics_period']), self._diagnostics)
-        self._worker = threading.Thread(target=self._work, name='phrii_solver', daemon=True)
-        self._worker.start()
+        # One thread. Each torque callback first takes every torque and tension message
+        # already waiting in the subscriptions (applying the tensions, keeping only the
+        # newest torque and counting the others as skipped), then solves for that newest
+        # input. So the node never queues without bound and never falls behind by more
+        # than one input, without a second thread competing for the GIL.
+        self._torque_sub = self.create_subscription(
+            JointState, '/maestro/mcp_torque', self._on_torque, in_qos
+        )
+        self._tension_sub = self.create_subscription(
+            StrapTension, '/maestro/strap_tension', self._on_tension, in_qos
+        )
+        # health reports keep coming on the steady clock, also under use_sim_time while
+        # no /clock is published (a paused replay)
+        self.create_timer(
+            float(p['diagnostics_period']),
+            self._diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
+
+    def _warn_throttled(self, text: str) -> None:
+        """At most one warning a second. rclpy's own throttle inspects the caller's frame
+        on every call (about 0.1 ms), too slow for a stream of bad inputs at 1 kHz."""
+        now = time.monotonic()
+        if now - self._last_warning >= 1.0:
+            self._last_warning = now
+            self.get_logger().warning(text)
 
     def _tf_broadcaster(self) -> Any:
         try:
@@ -185,56 +202,47 @@ class SimNode(Node):
 
     # ------------------------------------------------------------ inputs
 
+    @staticmethod
+    def _take_waiting(sub: Any) -> list[Any]:
+        """Messages already received by ``sub`` and not yet taken, oldest first."""
+        out: list[Any] = []
+        while True:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return out
+            out.append(got[0])
+
     def _on_torque(self, msg: JointState) -> None:
+        for t_msg in self._take_waiting(self._tension_sub):
+            self._on_tension(t_msg)
+        newer = self._take_waiting(self._torque_sub)
+        if newer:
+            self.live.counters.skipped += len(newer)
+            msg = newer[-1]
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         torque = None
         if self.joint in msg.name:
             i = list(msg.name).index(self.joint)
             torque = float(msg.effort[i]) if i < len(msg.effort) else None
-        with self._lock:
-            if self._pending is not None:
-                self.live.counters.skipped += 1
-            self._pending = (stamp, torque, msg.header.stamp)
-            self._lock.notify()
+        result = self.live.torque(stamp, torque)
+        try:
+            self._publish(result, msg.header.stamp)
+        except Exception as err:
+            if rclpy.ok():
+                self.get_logger().error(f'publishing failed: {err}')
 
     def _on_tension(self, msg: StrapTension) -> None:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        with self._live_lock:
-            reason = self.live.tension(stamp, list(msg.name), [float(x) for x in msg.tension])
+        reason = self.live.tension(stamp, list(msg.name), [float(x) for x in msg.tension])
         if reason:
-            self.get_logger().warning(
-                f'strap tension rejected: {reason}', throttle_duration_sec=1.0
-            )
+            self._warn_throttled(f'strap tension rejected: {reason}')
             self._problem_diagnostic(reason)
-
-    def _work(self) -> None:
-        while True:
-            with self._lock:
-                while self._pending is None and not self._stop:
-                    self._lock.wait(0.5)
-                if self._stop:
-                    return
-                assert self._pending is not None
-                stamp, torque, stamp_msg = self._pending
-                self._pending = None
-            # solve outside the input lock: new inputs keep arriving meanwhile
-            with self._live_lock:
-                result = self.live.torque(stamp, torque)
-            try:
-                self._publish(result, stamp_msg)
-            except Exception as err:
-                if rclpy.ok():
-                    self.get_logger().error(f'publishing failed: {err}')
-
-    def stop(self) -> None:
-        with self._lock:
-            self._stop = True
-            self._lock.notify()
-        self._worker.join(timeout=2.0)
 
     # ------------------------------------------------------------ outputs
 
     def _publish(self, r: Result, stamp: Any) -> None:
+        # the displacement goes out first: it is what the controller side waits for
         disp = RelativeDisplacement()
         disp.header.stamp = stamp  # exactly the input's stamp
         disp.header.frame_id = self.frame
@@ -248,28 +256,24 @@ class SimNode(Node):
             disp.reason = press.reason = r.reason
             self.pub_disp.publish(disp)
             self.pub_press.publish(press)
-            self.get_logger().warning(f'no estimate: {r.reason}', throttle_duration_sec=1.0)
+            self._warn_throttled(f'no estimate: {r.reason}')
             self._problem_diagnostic(r.reason)
             return
         e = r.estimate
         m = self.model
         disp.valid = press.valid = True
         disp.link = list(m.attachment_names)
-        disp.reference_frame = [m.bone_names[b] for b in m.attachment_bone]
-        disp.translation = [
-            Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])) for t in e.translation
-        ]
-        disp.rotation = [Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])) for t in e.rotation]
+        disp.reference_frame = self._reference_frames
+        disp.translation = [Vector3(x=t[0], y=t[1], z=t[2]) for t in e.translation.tolist()]
+        disp.rotation = [Vector3(x=t[0], y=t[1], z=t[2]) for t in e.rotation.tolist()]
+        self.pub_disp.publish(disp)
         press.name = list(m.site_names)
-        press.position = [
-            Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in e.site_position
-        ]
-        press.pressure = [float(x) for x in e.pressure]
-        press.normal_force = [float(x) for x in e.normal_force]
-        press.tangential_force = [float(x) for x in e.tangential_force]
+        press.position = [Point(x=p[0], y=p[1], z=p[2]) for p in e.site_position.tolist()]
+        press.pressure = e.pressure.tolist()
+        press.normal_force = e.normal_force.tolist()
+        press.tangential_force = e.tangential_force.tolist()
         press.state = bytes(int(s) for s in e.state)
         press.peak_pressure = float(e.peak_pressure)
-        self.pub_disp.publish(disp)
         self.pub_press.publish(press)
 
         pose = PoseStamped()
@@ -375,7 +379,25 @@ class SimNode(Node):
         self.pub_diag.publish(self._status(level, msg, values))
 
 
+def make_executor() -> Any:
+    """rclpy's events executor (C++ event queue, several times less overhead per callback
+    than the Python wait-set loop) where available, as in Jazzy's rclpy >= 7.1;
+    PHRII_EXECUTOR=single selects the classic SingleThreadedExecutor."""
+    if os.environ.get('PHRII_EXECUTOR', 'events') != 'single':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def main(args: list[str] | None = None) -> int:
+    # Two threads share the GIL here: the executor taking inputs and the solver worker.
+    # With the default 5 ms switch interval a new input can wait that long for the
+    # executor thread to run; 0.2 ms keeps the hand-off well under the 1 kHz period.
+    sys.setswitchinterval(2e-4)
     rclpy.init(args=args)
     try:
         node = SimNode()
@@ -383,14 +405,17 @@ def main(args: list[str] | None = None) -> int:
         print(f'sim_node: {err}', flush=True)
         rclpy.try_shutdown()
         return 2
-    executor = SingleThreadedExecutor()  # inputs only; solving is on the node's worker thread
+    executor = make_executor()
     executor.add_node(node)
     try:
-        executor.spin()
+        # short spins, so SIGINT/SIGTERM (rclpy's handlers shut the context down) end
+        # the loop with either executor
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.stop()
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
