@@ -664,8 +664,8 @@ def solve(
     if guess is not None and guess.converged.shape == (B,):
         ok = guess.converged
         c[ok], R[ok] = guess.translation[ok], guess.rotation[ok]
-    fn = np.full((B, geom.n_sites), np.nan)
-    delta = np.full((B, geom.n_sites), np.nan)
+    fn = np.empty((B, geom.n_sites))  # written where converged, NaN elsewhere at the end
+    delta = np.empty((B, geom.n_sites))
     iterations = np.zeros(B, dtype=np.int64)
     converged = np.zeros(B, dtype=bool)
     stalled = np.zeros(B, dtype=bool)
@@ -689,8 +689,8 @@ def solve(
             iterations[idx] += part.iterations
             converged[idx], stalled[idx] = part.converged, part.stalled
         pending = np.flatnonzero(~converged & ~stalled & (iterations < max_iter))
-    c[~converged] = np.nan
-    R[~converged] = np.nan
+    for a in (c, R, fn, delta):
+        a[~converged] = np.nan
     out = BatchResult(
         translation=c,
         rotation=R,
