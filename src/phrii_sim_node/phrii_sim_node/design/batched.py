@@ -9,7 +9,9 @@ kinematics, the sites' own smoothed piecewise-linear normal curves (unilateral: 
 tension, lift-off), linear tangential springs, the force loads at their nodes and the
 core's moment load (a couple ``tau I a / (a^T I a)`` from the plate nodes' inertia-like
 tensor ``I``), vectorised over a batch of configurations (different curves and inputs).
-Tests hold it equal to ``solve_steady`` on random cases.
+Inside, the batch is the last axis of every array (see the SoA section below); the
+residual and Jacobian are closed forms in a few sums over sites. Tests hold it equal to
+``solve_steady`` on random cases and its Jacobian equal to central differences.
 """
 
 from __future__ import annotations
