@@ -193,7 +193,7 @@ def test_curve_builder_equals_the_compiled_curves(
     )
     built = itf.interface_curves(plate, smap.k_mean, kp, stack)  # (n,) against (3, n)
     for a, b in ((built.x, compiled.x), (built.dk, compiled.dk), (built.kt, compiled.kt)):
-        np.testing.assert_allclose(a, b, rtol=1e-14, atol=0.0)
+        np.testing.assert_array_equal(a, b)
     one = itf.site_curves(plate, smap.k_mean, kp[1], stack)
     np.testing.assert_array_equal(one[1], built.dk[1])
     # per site: the curve of one point is the series of its two layers

@@ -533,10 +533,19 @@ def interface_curves(
     except ValueError as err:
         msg = f'interface_curves: k_dorsum {kd.shape} and k_pHRI {kp.shape} do not broadcast'
         raise ConfigError(msg) from err
-    normal, kt = [], np.empty(kd.shape)
     for b in range(len(kd)):
         _check_stiffness('k_dorsum', kd[b], plate.n)
         _check_stiffness('k_pHRI', kp[b], plate.n)
+    if stack.padding_strain == (0.0,):
+        # linear layers: point_curves' arithmetic, operation for operation, on arrays
+        hd, hp, area = stack.dorsum_thickness_m, stack.padding_thickness_m, plate.area_m2
+        k_d = kd * hd / area * area / hd
+        k_p = kp * hp / area * stack.padding_ratio[0] * area / hp
+        k_t = stack.tangential_ratio * kd * kp / (kd + kp) * hp / area * area / hp
+        k_n = 1.0 / (0.0 + 1.0 / k_d + 1.0 / k_p)
+        return Curves(np.zeros((*kd.shape, 1)), k_n[..., None], 1.0 / (0.0 + 1.0 / k_t))
+    normal, kt = [], np.empty(kd.shape)
+    for b in range(len(kd)):
         row = [point_curves(kd[b, i], kp[b, i], plate.area_m2[i], stack) for i in range(plate.n)]
         normal.append([c for c, _ in row])
         kt[b] = [k for _, k in row]
