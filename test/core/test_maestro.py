@@ -68,6 +68,13 @@ def test_enough_torque_lifts_an_end_off_and_contact_returns(net: Network) -> Non
     assert ext[-1].state[far] == ContactState.LIFTED_OFF  # extension: far end lifts
     assert ext[-1].normal_force[far] == 0.0
     assert flx[-1].state[near] == ContactState.LIFTED_OFF  # flexion: the MCP-side end lifts
+    # the finger (proximal phalanx) plate: the same pattern (README: the paper reports
+    # its MCP-side end lifting under extension; see there for why we differ)
+    pp_near, pp_far = m.site_names.index('pp_near'), m.site_names.index('pp_far')
+    assert ext[0].state[pp_far] == ContactState.IN_CONTACT
+    assert ext[-1].state[pp_far] == ContactState.LIFTED_OFF
+    assert ext[-1].state[pp_near] == ContactState.IN_CONTACT
+    assert flx[-1].state[pp_near] == ContactState.LIFTED_OFF
     e = Estimator(m)
     pre = {'pretension:proximal_strap': 4.0, 'pretension:distal_strap': 4.0}
     for i, t in enumerate([0.0, 0.5, 0.0]):
