@@ -164,7 +164,12 @@ def test_jacobian_is_the_residual_derivative(
     c = rng.normal(0.0, 3e-4, (3, n))
     c[1] -= 1.5e-3
     R = bt._exp_t(rng.normal(0.0, 0.05, (3, n)))
-    J = bt._jacobian(sh, sys_, bt._residual(sh, sys_, c, R)[1])
+    res, pt = bt._residual(sh, sys_, c, R)
+    J = bt._jacobian(sh, sys_, pt).full()
+    # the Newton step solves the full system
+    step = bt._newton_step(bt._jacobian(sh, sys_, pt), res)
+    for b in range(n):
+        np.testing.assert_allclose(step[:, b], np.linalg.solve(J[:, :, b], -res[:, b]), rtol=1e-9)
     h = 1e-8
     row = np.abs(J).max(axis=(1, 2))[:, None]  # forces [N/m, N/rad], moments [N m/m, N m/rad]
     for j in range(6):

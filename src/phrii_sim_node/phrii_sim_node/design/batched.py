@@ -393,7 +393,7 @@ class _Sys:
         fl = geom.force_dir.T @ uf  # (3, B)
         ktr = sh.r.T @ kt
         # g[k, j] = sum_l dir_lk r_lj u_l
-        g = np.einsum('lk,lj,lb->kjb', geom.force_dir, geom.force_r, uf).reshape(9, -1)
+        g = (geom.force_dir[:, :, None] * geom.force_r[:, None, :]).reshape(-1, 9).T @ uf
         scale = 1.0 + np.abs(uf).sum(0) + np.abs(u[:, geom.moment_input]).sum(1) / sh.length
         parts = (
             [cv.dk[:, :, 0].T]
@@ -512,12 +512,38 @@ def _residual(sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray) -> tuple[Float
     return res, _Point(c, R, delta, fn, RKr, Rw, X, b, Ia, sa, gxz)
 
 
-def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> FloatArray:
-    """The residual's Jacobian (6, 6, B) with respect to (translation, left rotation
-    increment), at a point :func:`_residual` evaluated. Derivatives: d rho = dphi x rho,
-    d(R^T e_y) = R^T (e_y x dphi), dI = [dphi]x I - I [dphi]x; the translation block is
-    diagonal and the moment rows' translation block is the force rows' rotation block
-    transposed."""
+@dataclass
+class _Jac:
+    """The residual's Jacobian with respect to (translation, left rotation increment) in
+    the parts its structure leaves: the translation block is diag(-kt, -kn, -kt); the
+    force rows' rotation block ``cp`` has six entries, from R Kr and Rn = R sum kn r
+    (3, B each); the moment rows' translation block is ``cp`` transposed; ``pp`` (3, 3, B)
+    the rotation block."""
+
+    kt: FloatArray
+    kn: FloatArray
+    RKr: FloatArray
+    Rn: FloatArray
+    pp: FloatArray
+
+    def cp(self) -> FloatArray:
+        z, a, n = np.zeros_like(self.kt), self.RKr, self.Rn
+        return np.array([[z, -a[2], a[1]], [n[2], z, -n[0]], [-a[1], a[0], z]])
+
+    def full(self) -> FloatArray:
+        """(6, 6, B)"""
+        J = np.zeros((6, 6, len(self.kt)))
+        J[0, 0] = J[2, 2] = -self.kt
+        J[1, 1] = -self.kn
+        J[:3, 3:] = self.cp()
+        J[3:, :3] = self.cp().transpose(1, 0, 2)
+        J[3:, 3:] = self.pp
+        return J
+
+
+def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> _Jac:
+    """The residual's Jacobian at a point :func:`_residual` evaluated. Derivatives:
+    d rho = dphi x rho, d(R^T e_y) = R^T (e_y x dphi), dI = [dphi]x I - I [dphi]x."""
     w = sh.w
     c, R, delta, RKr, Rw, X = pt.c, pt.R, pt.delta, pt.RKr, pt.Rw, pt.X
     B = len(s)
@@ -538,17 +564,8 @@ def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> FloatArray:
     Rn = _mv(R, An[:3])
     DR0, DR2 = _mv(D, R0), _mv(D, R2)
     Qxz = (R2 * DR0).sum(0)  # (R D R^T)_xz
-    J = np.zeros((6, 6, B))
-    # force rows (the moment rows' translation block is their transpose)
-    J[0, 0] = J[2, 2] = -s.kt
-    J[1, 1] = -An[3]
-    J[0, 4], J[0, 5] = -RKr[2], RKr[1]
-    J[1, 3], J[1, 5] = Rn[2], -Rn[0]
-    J[2, 3], J[2, 4] = -RKr[1], RKr[0]
-    J[3:, :3] = J[:3, 3:].transpose(1, 0, 2)
     # moment rows: axial(R Krr), -(R Kr) x P c, (R w) x e_y
-    Jr = J[3:, 3:]
-    Jr[...] = X
+    Jr = X.copy()
     diag = (RKr[0] * c[0] + RKr[2] * c[2]) - (X[0, 0] + X[1, 1] + X[2, 2])
     Jr[0, 0] += diag - Rw[1] - (R2 * DR2).sum(0)
     Jr[1, 1] += diag
@@ -585,7 +602,7 @@ def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> FloatArray:
         N *= ts
         N -= (ts / se) * ia[:, None] * ds[None]
         Jr += N
-    return J
+    return _Jac(s.kt, An[3], RKr, Rn, Jr)
 
 
 def _solve3(A: FloatArray, b: FloatArray) -> FloatArray:
@@ -606,17 +623,37 @@ def _solve3(A: FloatArray, b: FloatArray) -> FloatArray:
         return np.asarray(_mv(inv, b) / det)
 
 
-def _newton_step(J: FloatArray, res: FloatArray) -> FloatArray:
-    """Solve J step = -res (6, B): the translation block of J is diagonal, so eliminate it
-    (Schur complement on the rotation block). Non-finite where J is singular."""
+def _newton_step(jac: _Jac, res: FloatArray) -> FloatArray:
+    """Solve J step = -res (6, B). The translation block D = -diag(kt, kn, kt) is
+    eliminated: with W = -D^-1 and C the force rows' rotation block, the rotation step
+    solves (pp + C^T W C) dphi = -res_p - C^T W res_c (a 3 x 3 solve by cofactors), and
+    dc = W (res_c + C dphi). Non-finite where J is singular."""
+    a, n = jac.RKr, jac.Rn
     with np.errstate(divide='ignore', invalid='ignore'):
-        dinv = 1.0 / np.stack([J[0, 0], J[1, 1], J[2, 2]])  # (3, B)
-        Jcp, Jpc = J[:3, 3:], J[3:, :3]
-        JpcD = Jpc * dinv[None]
-        schur = J[3:, 3:] - _mm(JpcD, Jcp)
-        dphi = _solve3(schur, _mv(JpcD, res[:3]) - res[3:])
-        dc = dinv * (-res[:3] - _mv(Jcp, dphi))
-    return np.concatenate([dc, dphi])
+        wt, wn = 1.0 / jac.kt, 1.0 / jac.kn
+        S = jac.pp
+        S[0, 0] += n[2] * n[2] * wn + a[1] * a[1] * wt
+        S[1, 1] += (a[0] * a[0] + a[2] * a[2]) * wt
+        S[2, 2] += n[0] * n[0] * wn + a[1] * a[1] * wt
+        for i, j, m in (
+            (0, 1, -a[0] * a[1] * wt),
+            (0, 2, -n[0] * n[2] * wn),
+            (1, 2, -a[1] * a[2] * wt),
+        ):
+            S[i, j] += m
+            S[j, i] += m
+        q0, q1, q2 = res[0] * wt, res[1] * wn, res[2] * wt
+        rhs = np.empty((3, len(wt)))
+        rhs[0] = a[1] * q2 - n[2] * q1 - res[3]
+        rhs[1] = a[2] * q0 - a[0] * q2 - res[4]
+        rhs[2] = n[0] * q1 - a[1] * q0 - res[5]
+        dphi = _solve3(S, rhs)
+        step = np.empty((6, len(wt)))
+        step[0] = (res[0] + a[1] * dphi[2] - a[2] * dphi[1]) * wt
+        step[1] = (res[1] + n[2] * dphi[0] - n[0] * dphi[2]) * wn
+        step[2] = (res[2] + a[0] * dphi[1] - a[1] * dphi[0]) * wt
+        step[3:] = dphi
+    return step
 
 
 def _norm(res: FloatArray, length: float) -> FloatArray:
