@@ -255,7 +255,8 @@ class SimNode(Node):
             disp.valid = press.valid = False
             disp.reason = press.reason = r.reason
             self.pub_disp.publish(disp)
-            self.pub_press.publish(press)
+            if self.pub_press.get_subscription_count():
+                self.pub_press.publish(press)
             self._warn_throttled(f'no estimate: {r.reason}')
             self._problem_diagnostic(r.reason)
             return
@@ -267,15 +268,20 @@ class SimNode(Node):
         disp.translation = [Vector3(x=t[0], y=t[1], z=t[2]) for t in e.translation.tolist()]
         disp.rotation = [Vector3(x=t[0], y=t[1], z=t[2]) for t in e.rotation.tolist()]
         self.pub_disp.publish(disp)
-        press.name = list(m.site_names)
-        press.position = [Point(x=p[0], y=p[1], z=p[2]) for p in e.site_position.tolist()]
-        press.pressure = e.pressure.tolist()
-        press.normal_force = e.normal_force.tolist()
-        press.tangential_force = e.tangential_force.tolist()
-        press.state = bytes(int(s) for s in e.state)
-        press.peak_pressure = float(e.peak_pressure)
-        self.pub_press.publish(press)
-
+        # the other outputs are built only while someone subscribes (a recorder, RViz):
+        # at 1 kHz that is a fifth of the node's work
+        if self.pub_press.get_subscription_count():
+            press.name = list(m.site_names)
+            press.position = [Point(x=p[0], y=p[1], z=p[2]) for p in e.site_position.tolist()]
+            press.pressure = e.pressure.tolist()
+            press.normal_force = e.normal_force.tolist()
+            press.tangential_force = e.tangential_force.tolist()
+            press.state = bytes(int(s) for s in e.state)
+            press.peak_pressure = float(e.peak_pressure)
+            self.pub_press.publish(press)
+        if self.tf is None and not self.pub_pose.get_subscription_count():
+            self._publish_markers(disp.header, e)
+            return
         pose = PoseStamped()
         pose.header = disp.header
         pose.header.frame_id = disp.reference_frame[self.att]
@@ -298,11 +304,14 @@ class SimNode(Node):
             ) = (float(v) for v in t)
             tfm.transform.rotation = pose.pose.orientation
             self.tf.sendTransform(tfm)
+        self._publish_markers(disp.header, e)
+
+    def _publish_markers(self, header: Any, e: Any) -> None:
         # markers are for people: at controller rates they are thinned to marker_period
         now = time.monotonic()
-        if now - self._last_marker >= self.marker_period:
+        if now - self._last_marker >= self.marker_period and self.pub_mark.get_subscription_count():
             self._last_marker = now
-            self.pub_mark.publish(self._markers(disp.header, e.site_position, e.pressure))
+            self.pub_mark.publish(self._markers(header, e.site_position, e.pressure))
 
     def _markers(self, header: Any, pos: np.ndarray, pressure: np.ndarray) -> MarkerArray:
         arr = MarkerArray()
