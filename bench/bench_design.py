@@ -14,9 +14,9 @@ bias forces x moments, at F_L = 1 N. The same configurations are solved
 
 Reported: evaluations per second of each (batched: best and median wall time of
 ``--repeat`` runs, and per CPU second, which a shared machine disturbs less), their ratio
-(the loop is the baseline, measured in this run), the end-to-end sweep rate (curves,
-loaded and bias-only solves, metrics), and the largest difference between the two solvers
-on the subset.
+(the loop is the baseline, measured in this run), the end-to-end sweep rate in design
+configurations per second (curves, loaded and bias-only solves, metrics), and the largest
+difference between the two solvers on the subset.
 """
 
 from __future__ import annotations
@@ -138,9 +138,9 @@ def main() -> None:
     )
     print(f'ratio batched / loop: {rate_batched / rate_loop:12,.0f} x')
     print(
-        f'end-to-end sweep:     {full.evaluations / t_full:12,.0f} evaluations/s  '
-        f'({full.evaluations} solves incl. bias-only references in {t_full:.2f} s; '
-        f'{(full.evaluations / t_full) / rate_loop:,.0f} x the loop)'
+        f'end-to-end sweep:     {n / t_full:12,.0f} configurations/s  ({full.evaluations} '
+        f'solves, loaded and bias-only per curve and bias, in {t_full:.2f} s; '
+        f'{(n / t_full) / rate_loop:,.0f} x the loop)'
     )
     print(
         f'batched vs loop on the subset: max relative difference of peak pressure '

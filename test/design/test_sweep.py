@@ -90,6 +90,33 @@ def test_pareto_front_and_weighted_choice(grid_sweep: sweep.Sweep) -> None:
         sweep.weighted_choice([], 0.5)
 
 
+def test_bias_only_states_shared_across_loads(
+    uniform: tuple[itf.Plate, np.ndarray, batched.Geometry], grid_sweep: sweep.Sweep
+) -> None:
+    """The sweep solves the state under the bias alone once per curve and bias; the
+    metrics equal solving it beside every load."""
+    plate, kd, geom = uniform
+    spec = grid_sweep.spec
+    pad = grid_sweep.paddings[1][6]  # hyperbolic, g = 0.6
+    cv = itf.interface_curves(plate, kd, pad.k_phri, STACK)
+    b, f, m = (a.ravel() for a in np.meshgrid(np.arange(24), [1, 2], [0, 3, 4], indexing='ij'))
+    each = sweep.evaluate(
+        geom,
+        plate,
+        cv.take(np.zeros(len(b), dtype=np.int64)),
+        spec.bias_n[b],
+        spec.forces_n[f],
+        spec.moments_nm[m],
+    )
+    assert each.solves == 2 * len(b)
+    for name in ('peak_pressure', 'displacement', 'rotation'):
+        got = getattr(grid_sweep, name)[1, 6][b, f, m]
+        np.testing.assert_allclose(got, getattr(each, name), rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(grid_sweep.held[1, 6][b, f, m], each.held)
+    n = grid_sweep.peak_pressure.size
+    assert grid_sweep.evaluations == n + n // 15  # one bias-only solve per 3 x 5 loads
+
+
 def test_tipped_flags_an_end_lifted_off(grid_sweep: sweep.Sweep) -> None:
     """Uniform support, stations at x_s: an end station lifts off where the bias-plus-load
     S falls below N M x_end / sum x^2 (linear pressure over N equal points), i.e. 100 M

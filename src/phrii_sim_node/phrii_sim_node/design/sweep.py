@@ -118,7 +118,7 @@ class Sweep:
     rotation: FloatArray  # (P, G, Nb, Nf, Nm) about the lateral axis [rad]
     held: NDArray[np.bool_]  # converged and in contact at two or more axial stations
     tipped: NDArray[np.bool_]  # converged with an end station lifted off (see tipped())
-    evaluations: int  # interface solves done
+    evaluations: int  # interface solves done (loaded, and under the bias alone)
 
     def optimum_bias(self) -> FloatArray:
         """(P, G, Nf, Nm) [N]: the bias with the lowest peak pressure (NaN if none held)."""
@@ -163,6 +163,20 @@ def end_points(plate: Plate) -> FloatArray:
     return np.array([[-half, 0.0, 0.0], [half, 0.0, 0.0]])
 
 
+@dataclass(frozen=True)
+class Metrics:
+    """What :func:`evaluate` gives per configuration (B,): peak pressure [Pa], relative
+    displacement [m], rotation about the lateral axis [rad] (NaN where not held), the held
+    and tipped (:func:`tipped`, loaded) flags, and the number of solves done."""
+
+    peak_pressure: FloatArray
+    displacement: FloatArray
+    rotation: FloatArray
+    held: NDArray[np.bool_]
+    tipped: NDArray[np.bool_]
+    solves: int
+
+
 def evaluate(
     geom: batched.Geometry,
     plate: Plate,
@@ -170,28 +184,39 @@ def evaluate(
     bias: FloatArray,
     force: FloatArray,
     moment: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
-    """Peak pressure [Pa], relative displacement [m], rotation [rad], held and tipped
-    flags (:func:`tipped`, loaded) for a batch of configurations (B,), each solved loaded
-    and under the bias alone."""
+    ref_of: NDArray[np.int64] | None = None,
+) -> Metrics:
+    """Solve a batch of configurations (B,) loaded and under the bias alone. ``ref_of``
+    (B,) may name for each configuration one with the same curves and bias; the state
+    under the bias alone is then solved once per named configuration (in a sweep, once
+    per curve and bias instead of once per load)."""
     u = geom.inputs(bias_force=bias, external_force=force, external_moment=moment)
     loaded = batched.solve(geom, cv, u)
-    ref = batched.solve(geom, cv, geom.inputs(bias_force=bias))
+    if ref_of is None:
+        uniq, inv = np.arange(len(cv)), np.arange(len(cv))
+    else:
+        uniq, inv = np.unique(ref_of, return_inverse=True)
+    ref = batched.solve(geom, cv.take(uniq), geom.inputs(bias_force=np.asarray(bias)[uniq]))
     ends = end_points(plate)
-    d = loaded.displacement(geom, ends) - ref.displacement(geom, ends)
+    d = loaded.displacement(geom, ends) - ref.displacement(geom, ends)[inv]
     disp = np.linalg.norm(d, axis=2).max(axis=1)
-    held = loaded.converged & ref.converged
+    held = loaded.converged & ref.converged[inv]
     held &= _stations_in_contact(plate, np.nan_to_num(loaded.normal_force)) >= 2
-    peak = np.where(held, loaded.peak_pressure, np.nan)
-    rot = np.where(held, loaded.rotation_vector[:, 2], np.nan)
-    return peak, np.where(held, disp, np.nan), rot, held, tipped(plate, loaded.normal_force)
+    return Metrics(
+        np.where(held, loaded.peak_pressure, np.nan),
+        np.where(held, disp, np.nan),
+        np.where(held, loaded.rotation_vector[:, 2], np.nan),
+        held,
+        tipped(plate, loaded.normal_force),
+        len(cv) + len(uniq),
+    )
 
 
 def run_sweep(
     plate: Plate, k_dorsum: FloatArray, spec: SweepSpec, stack: Stack, geom: batched.Geometry
 ) -> Sweep:
     """All combinations of the grid, batched (one solve per configuration and one under
-    the bias alone)."""
+    the bias alone per curve and bias)."""
     if spec.k_eff_mean_n_per_m < 0.0 or not np.isfinite(spec.k_eff_mean_n_per_m):
         msg = f'k_eff_mean_n_per_m must be >= 0 (0: automatic), got {spec.k_eff_mean_n_per_m}'
         raise ConfigError(msg)
@@ -214,20 +239,26 @@ def run_sweep(
     if np.any(spec.bias_n[b] + spec.forces_n[f] <= 0.0):
         msg = 'every bias + external force must press the plate on (> 0 N)'
         raise InputError(msg)
-    peak, disp, rot, held, tip = evaluate(
-        geom, plate, rows.take(pg), spec.bias_n[b], spec.forces_n[f], spec.moments_nm[m]
-    )
     shape = (len(spec.profiles), len(spec.gradients), nb, nf, nm)
+    met = evaluate(
+        geom,
+        plate,
+        rows.take(pg),
+        spec.bias_n[b],
+        spec.forces_n[f],
+        spec.moments_nm[m],
+        ref_of=np.ravel_multi_index((pg, b, 0 * f, 0 * m), (n_pg, nb, nf, nm)),
+    )
     return Sweep(
         spec,
         k_mean,
         pads,
-        peak.reshape(shape),
-        disp.reshape(shape),
-        rot.reshape(shape),
-        held.reshape(shape),
-        tip.reshape(shape),
-        2 * len(pg),
+        met.peak_pressure.reshape(shape),
+        met.displacement.reshape(shape),
+        met.rotation.reshape(shape),
+        met.held.reshape(shape),
+        met.tipped.reshape(shape),
+        met.solves,
     )
 
 
@@ -352,7 +383,7 @@ def peak_pressure_spread(
     )
     cv = interface_curves(plate, kd, k_phri, stack)
     n = len(kd)
-    peak, *_ = evaluate(
+    peak = evaluate(
         geom, plate, cv, np.full(n, bias_n), np.full(n, force_n), np.full(n, moment_nm)
-    )
+    ).peak_pressure
     return Spread(float(peak[0]), peak[1:], seed)
