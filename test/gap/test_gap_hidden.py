@@ -1,11 +1,11 @@
 """Gap workflow acceptance: effects hidden in synthetic sessions (written in tmp_path by
 ``phrii-gap synth`` from a truth model with perturbed priors, mocap noise, jitter and a
-clock offset) are named, the held-out gap shrinks, and no effect hidden gives "no missing
-effect found". TRUTH.yaml is deleted before every run, so the workflow cannot read it."""
+clock offset) are named and the held-out gap shrinks; the report follows the contract and
+the augmented config tracks. TRUTH.yaml is deleted before every run, so the workflow cannot
+read it."""
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -14,30 +14,14 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import CONTRACTS
-from phrii_sim_node.gap import cli
 from phrii_sim_node.network import load_network
-from phrii_sim_node.yamlio import load_yaml
 
 from phrii_sim_node import estimator, session
 
+from .conftest import synth_and_run
+
 REPO = Path(__file__).resolve().parents[2]
 CHECKER = CONTRACTS / 'check_gap_report.py'
-
-
-def synth_and_run(tmp: Path, effects: list[str], seed: int, extra: list[str]) -> dict[str, Any]:
-    bag, truth, out = tmp / 'bag', tmp / 'TRUTH.yaml', tmp / 'out'
-    args = ['synth', '--seed', str(seed), '--out', str(bag), '--truth', str(truth)]
-    for e in effects:
-        args += ['--effect', e]
-    assert cli.main([*args, '--protocol', 'short', '--torque-rate', '200', *extra]) == 0
-    hidden = load_yaml(truth.read_text())
-    truth.unlink()  # the workflow never reads TRUTH.yaml: it is gone before the run
-    assert cli.main(['run', '--measured', str(bag), '--out', str(out), '--no-sensitivity']) == 0
-    rep: dict[str, Any] = json.loads((out / 'report.json').read_text())
-    rep['_hidden'] = hidden
-    rep['_out'] = str(out)
-    rep['_bag'] = str(bag)
-    return rep
 
 
 @pytest.fixture(scope='module')
@@ -105,8 +89,7 @@ def test_augmented_config_loads_and_tracks_better(stiffening: dict[str, Any]) ->
     assert chi2[1] < 0.5 * chi2[0]
 
 
-# effects shown to be identified from a 'short' session at these seeds; the others are
-# not tested here (see docs/gap.md, "What is and is not shown")
+# the other effects, two effects together and ten no-effect seeds: test_gap_effects.py
 @pytest.mark.parametrize(
     ('effect', 'seed'), [('co_contraction_thickening', 3), ('strap_elasticity', 3)]
 )
@@ -117,14 +100,6 @@ def test_hidden_effect_named_and_gap_halved(tmp_path: Path, effect: str, seed: i
     truth = rep['_hidden']['effects'][effect]
     for p, v in rep['selected'][0]['params'].items():
         assert v == pytest.approx(truth[p], rel=0.25)
-
-
-@pytest.mark.parametrize('seed', [1])
-def test_no_effect_hidden_finds_nothing(tmp_path: Path, seed: int) -> None:
-    rep = synth_and_run(tmp_path, ['none'], seed, [])
-    assert rep['selected'] == [] and rep['ambiguous'] == []
-    assert rep['gap_reduction'] == 0.0
-    assert not (tmp_path / 'out' / 'augmented_model.yaml').exists()
 
 
 def test_intervals_only_for_identifiable_parameters(stiffening: dict[str, Any]) -> None:

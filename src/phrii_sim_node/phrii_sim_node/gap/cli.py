@@ -2,8 +2,8 @@
 
     phrii-gap run --measured BAG [--measured BAG2] [--model CONFIG] --out DIR [--pick NAME]
     phrii-gap synth --effect NAME|none [--effect NAME2] [--param NAME.P=V] --seed S
-                    --out BAG --truth TRUTH.yaml [--protocol maestro|short|single|FILE]
-    phrii-gap plan --model CONFIG --protocol P [--out DIR]
+                    --out BAG --truth TRUTH.yaml [--protocol maestro|short|tiny|single|FILE]
+    phrii-gap plan --model CONFIG --protocol P [--effect NAME] [--out DIR]
 
 Bad input ends with one line on stderr and exit status 1; nothing is half-written.
 """
@@ -159,7 +159,18 @@ def cmd_plan(args: argparse.Namespace) -> int:
     config = Path(args.model) if args.model else default_config()
     net = load_network(config)
     protocol = protocol_named(args.protocol)
-    rep = power_report(net, protocol, args.noise_rotation, args.noise_position, args.mocap_rate)
+    unknown = sorted(set(args.effect) - set(catalogue.names()))
+    if unknown:
+        msg = f'--effect {", ".join(unknown)}: not a catalogue effect'
+        raise ConfigError(msg)
+    rep = power_report(
+        net,
+        protocol,
+        args.noise_rotation,
+        args.noise_position,
+        args.mocap_rate,
+        effects=args.effect,
+    )
     text = write_power(rep, Path(args.out) if args.out else None)
     print(text, end='')
     return 0
@@ -199,6 +210,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--noise-rotation', type=float, default=0.002, help='per sample [rad]')
     p.add_argument('--noise-position', type=float, default=0.0002, help='per sample [m]')
     p.add_argument('--mocap-rate', type=float, default=100.0, help='[Hz]')
+    p.add_argument(
+        '--effect', action='append', default=[], help='only this effect (repeatable; default all)'
+    )
     p.add_argument('--out', help='directory for power.json and power.md')
     p.set_defaults(func=cmd_plan)
     return ap

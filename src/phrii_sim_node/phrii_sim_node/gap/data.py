@@ -45,10 +45,10 @@ MIN_SAMPLES = 3
 #: model steps along ramps and (with relaxation) in holds [s]
 RAMP_DT_S = 0.02
 HOLD_DT_S = 0.05
-#: every how many motion-capture instants the model steps along ramps, and everywhere
-#: when it relaxes in time
+#: every how many motion-capture instants the model steps along ramps
 RAMP_EVERY = 4
-RELAX_EVERY = 2
+#: longest model step of a relaxing model, as a whole number of motion-capture periods [s]
+RELAX_DT_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -323,7 +323,7 @@ def model_times(
     The response depends on the path (slip and relaxation are history), so the model
     follows the estimator's steps (the motion-capture instants): those just before and
     after every event, every :data:`RAMP_EVERY`-th along ramps and, when the model relaxes
-    in time, every :data:`RELAX_EVERY`-th throughout. At constant input and without
+    in time, at most :data:`RELAX_DT_S` apart throughout. At constant input and without
     relaxation a hold needs no further steps: its state does not change. Without
     motion-capture instants (``points.mocap_t`` empty) the steps are ``ramp_dt`` along
     ramps and at most ``hold_dt`` elsewhere when relaxing.
@@ -341,8 +341,9 @@ def model_times(
         if relaxation:
             # the Maxwell branch is coupled to the equilibrium, so its backward-Euler path
             # depends on the step: 50 ms steps missed the estimator's 10 ms path by 1.2 sigma
-            # rms (tau 0.37 s), every 2nd instant by 0.3 sigma
-            extra.append(grid[::RELAX_EVERY])
+            # rms (tau 0.37 s), every 2nd 100 Hz instant by 0.09 sigma
+            every = max(1, round(RELAX_DT_S / points.sample_dt))
+            extra.append(grid[::every])
     else:
         extra = [points.events - 1e-3, points.events + 1e-3]
         for a, b in points.ramps:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,9 @@ from .data import Relative, make_points
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
 from .runner import Runner
 from .workflow import BIC_MARGIN, Result
+
+#: bisection steps refining the smallest detectable magnitude between two levels
+BISECT = 4
 
 
 @dataclass
@@ -146,9 +150,11 @@ def power_report(
     noise_pos: float,
     rate: float,
     levels: int = 5,
+    effects: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """Per effect: the chi-square an effect of each magnitude leaves after the baseline's
-    priors are re-fitted to it (noise-free), and the smallest detectable magnitude."""
+    """Per effect (``effects``, default the whole catalogue): the chi-square an effect of
+    each magnitude leaves after the baseline's priors are re-fitted to it (noise-free), and
+    the smallest detectable magnitude."""
     s = design_points(net, protocol, np.array([noise_rot, noise_pos, noise_pos]), rate)
     n_res = 3 * s.points.n
     out: dict[str, Any] = {
@@ -158,38 +164,53 @@ def power_report(
         'effects': {},
     }
     pri = prior_params(net)
-    for e in catalogue.names():
+    start = {p.name: p.nominal for p in pri}
+    for e in effects or catalogue.names():
         mag = catalogue.MAGNITUDE[e]
         k = len(catalogue.param_names(e))
         need = BIC_MARGIN + k * math.log(n_res)
-        fr = np.linspace(0.15, 1.0, levels)
-        vals = (
-            (mag.off * (mag.strong / mag.off) ** fr)
-            if mag.log
-            else mag.off + fr * (mag.strong - mag.off)
-        )
-        rows = []
-        for v in vals:
-            truth = catalogue.switched_on(net, e, {**mag.fixed, mag.param: float(v)})
+
+        def chi2_at(fr: float, e: str = e, mag: catalogue.Magnitude = mag) -> float:
+            truth = catalogue.switched_on(net, e, {**mag.fixed, mag.param: _magnitude(mag, fr)})
             try:
                 y = s.runner.run(compile_model(truth))
-                pts = replace(s.points, y=y)
-                f = fit(net, [Session(pts, s.runner)], pri, (), {p.name: p.nominal for p in pri}, 6)
-                rows.append({mag.param: float(v), 'chi2': f.chi2})
             except SolverError:
-                rows.append({mag.param: float(v), 'chi2': math.nan})
-        detect = next(
-            (r[mag.param] for r in rows if math.isfinite(r['chi2']) and r['chi2'] >= need), None
-        )
+                return math.nan
+            f = fit(net, [Session(replace(s.points, y=y), s.runner)], pri, (), start, 6)
+            return f.chi2
+
+        tried = {float(fr): chi2_at(float(fr)) for fr in np.linspace(0.15, 1.0, levels)}
+        seen = [fr for fr, c in tried.items() if math.isfinite(c) and c >= need]
+        detect = undetectable = None
+        if seen:
+            # bisect between the first detectable level and the one below it (or 'absent')
+            hi = seen[0]
+            lo = max((fr for fr in tried if fr < hi), default=0.0)
+            for _ in range(BISECT):
+                mid = 0.5 * (lo + hi)
+                tried[mid] = c = chi2_at(mid)
+                if math.isfinite(c) and c >= need:
+                    hi = mid
+                else:
+                    lo = mid
+            detect, undetectable = _magnitude(mag, hi), _magnitude(mag, lo)
         out['effects'][e] = {
             'parameter': mag.param,
             'fixed': mag.fixed,
             'needed_chi2': need,
-            'levels': rows,
+            'levels': [{mag.param: _magnitude(mag, fr), 'chi2': tried[fr]} for fr in sorted(tried)],
             'smallest_detectable': detect,
+            'largest_undetectable': undetectable,
             'direction': 'above' if mag.strong > mag.off else 'below',
         }
     return out
+
+
+def _magnitude(mag: catalogue.Magnitude, fr: float) -> float:
+    """The magnitude a fraction ``fr`` of the way from 'absent' to 'strong'."""
+    if mag.log:
+        return float(mag.off * (mag.strong / mag.off) ** fr)
+    return float(mag.off + fr * (mag.strong - mag.off))
 
 
 def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
@@ -199,8 +220,10 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
     for e, r in rep['effects'].items():
         d = r['smallest_detectable']
         cmp = '>=' if r['direction'] == 'above' else '<='
+        u = r['largest_undetectable']
         lines.append(
-            f'  {e}: detectable when {r["parameter"]} {cmp} {d:.4g}'
+            f'  {e}: detectable when {r["parameter"]} {cmp} {d:.4g} (not at {u:.4g}); '
+            f'"no missing effect found" rules out {r["parameter"]} {cmp} {d:.4g}'
             if d is not None
             else f'  {e}: not detectable up to the strongest level tried'
         )

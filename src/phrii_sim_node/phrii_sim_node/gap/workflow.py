@@ -339,8 +339,11 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
             best = next(c for c in good if c.effect == opts.pick)
             rnd.note = f'ambiguous; {opts.pick} picked by the user'
         rnd.chosen = best.effect
-        # later rounds try only what qualified before (each round costs a fit per effect)
-        todo = [c.effect for c in good if c.effect != best.effect]
+        # later rounds try only what lowered BIC before (each round costs a fit per effect).
+        # Not only what qualified: a second effect's held-out gain is masked while a larger
+        # one is missing (hidden stiffening beside co-contraction: delta BIC -10057 but a
+        # held-out gain of 0.5 SE in round 1)
+        todo = [c.effect for c in cands if c.effect != best.effect and c.delta_bic < -BIC_MARGIN]
         selected.append(best.effect)
         # the chosen fit is refined to the baseline's budget, so the next round's gains
         # are not just the iterations this one stopped short of

@@ -1,0 +1,60 @@
+"""Gap workflow test helpers: synthetic sessions written in tmp directories by
+``phrii-gap synth`` (truth models with perturbed priors, mocap noise, jitter and a clock
+offset) and the workflow run on them. TRUTH.yaml is read and deleted before every run, so
+the workflow cannot read it."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from phrii_sim_node.gap import cli
+from phrii_sim_node.yamlio import load_yaml
+
+
+def synth(
+    tmp: Path,
+    effects: Sequence[str],
+    seed: int,
+    extra: Sequence[str] = (),
+    protocol: str = 'short',
+    name: str = 'bag',
+) -> tuple[Path, dict[str, Any]]:
+    """A synthetic session bag and its truth (TRUTH.yaml is gone afterwards)."""
+    bag, truth = tmp / name, tmp / f'{name}_TRUTH.yaml'
+    args = ['synth', '--seed', str(seed), '--out', str(bag), '--truth', str(truth)]
+    for e in effects:
+        args += ['--effect', e]
+    assert cli.main([*args, '--protocol', protocol, '--torque-rate', '200', *extra]) == 0
+    hidden: dict[str, Any] = load_yaml(truth.read_text())
+    truth.unlink()  # the workflow never reads TRUTH.yaml: it is gone before the run
+    return bag, hidden
+
+
+def run(
+    bags: Sequence[Path], out: Path, extra: Sequence[str] = ('--no-sensitivity',)
+) -> dict[str, Any]:
+    """``phrii-gap run`` on the bags; the report with '_out' added."""
+    measured = [a for b in bags for a in ('--measured', str(b))]
+    assert cli.main(['run', *measured, '--out', str(out), *extra]) == 0
+    rep: dict[str, Any] = json.loads((out / 'report.json').read_text())
+    rep['_out'] = str(out)
+    return rep
+
+
+def synth_and_run(
+    tmp: Path, *args: Any, run_extra: Sequence[str] | None = None, **kw: Any
+) -> dict[str, Any]:
+    """:func:`synth` (same arguments), then :func:`run`, by default without the
+    widened-prior refits; the report with '_hidden' (the truth) and '_bag' added."""
+    bag, hidden = synth(tmp, *args, **kw)
+    rep = run([bag], tmp / 'out', ('--no-sensitivity',) if run_extra is None else run_extra)
+    rep['_hidden'] = hidden
+    rep['_bag'] = str(bag)
+    return rep
+
+
+def named(rep: dict[str, Any]) -> list[str]:
+    return [s['effect'] for s in rep['selected']]

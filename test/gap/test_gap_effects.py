@@ -1,0 +1,83 @@
+"""Gap workflow acceptance, the rest of the catalogue (issue 7): interface slip, series
+compliance and viscoelastic relaxation each hidden alone are named and the held-out gap
+halves; two effects hidden together are both found; no effect hidden finds nothing on
+ten seeds. Every session comes from a truth model that also differs from the baseline
+(perturbed priors, mocap noise and jitter, marker calibration, clock offset)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from .conftest import named, synth_and_run
+
+# (effect, seed, given parameters, widened-prior sensitivity): the other parameters are
+# drawn from the synthetic ranges
+SINGLE = [
+    ('interface_slip', 3, ['--param', 'interface_slip.mu=0.3'], False),
+    ('series_compliance', 3, [], True),
+    ('viscoelastic_relaxation', 3, [], False),
+]
+
+
+def check_single(rep: dict[str, Any], effect: str) -> None:
+    assert named(rep) == [effect], [(c['effect'], c['delta_bic']) for c in rep['candidates']]
+    assert rep['ambiguous'] == []
+    assert rep['gap_reduction'] >= 0.5
+    first = [c for c in rep['candidates'] if c['round'] == 1]
+    best = min(first, key=lambda c: c['delta_bic'])
+    assert best['effect'] == effect and best['delta_bic'] < -10.0
+    truth = rep['_hidden']['effects'][effect]
+    for p, v in rep['selected'][0]['params'].items():
+        assert v == pytest.approx(truth[p], rel=0.25), p
+
+
+def check_priors_and_sensitivity(rep: dict[str, Any], effect: str) -> None:
+    """Issue 8: every re-fitted prior is listed with its range and source, and the result
+    comes with its sensitivity to priors widened 2x."""
+    assert len(rep['priors']) == 3
+    for pr in rep['priors']:
+        assert pr['source'] and pr['lower'] < pr['nominal'] < pr['upper']
+        assert pr['lower'] <= pr['fitted_baseline'] <= pr['upper']
+    sens = rep['sensitivity_to_priors']
+    assert sens['widen_factor'] == 2.0
+    assert sens['baseline_bic_change'] <= 1e-6  # wider priors fit the baseline no worse
+    widened = sens['effects'][effect]
+    assert widened['delta_bic_widened'] < -10.0 and widened['still_qualifies']
+
+
+@pytest.mark.parametrize(
+    ('effect', 'seed', 'given', 'sensitivity'), SINGLE, ids=[s[0] for s in SINGLE]
+)
+def test_hidden_alone_named_and_gap_halved(
+    tmp_path: Path, effect: str, seed: int, given: list[str], sensitivity: bool
+) -> None:
+    rep = synth_and_run(tmp_path, [effect], seed, given, run_extra=() if sensitivity else None)
+    check_single(rep, effect)
+    if sensitivity:
+        check_priors_and_sensitivity(rep, effect)
+
+
+def test_two_hidden_effects_both_found(tmp_path: Path) -> None:
+    """Stiffening (pretension-dependent) and co-contraction (any pretension): the two
+    pretensions of the protocol separate them."""
+    pair = ['tissue_strain_stiffening', 'co_contraction_thickening']
+    rep = synth_and_run(tmp_path, pair, 7, [])
+    assert sorted(named(rep)) == sorted(pair)
+    assert rep['gap_reduction'] >= 0.5
+    truth = rep['_hidden']['effects']['co_contraction_thickening']
+    got = next(s for s in rep['selected'] if s['effect'] == 'co_contraction_thickening')
+    assert got['params']['gain_m_per_nm'] == pytest.approx(truth['gain_m_per_nm'], rel=0.25)
+
+
+@pytest.mark.parametrize('seed', range(1, 11))
+def test_no_effect_hidden_finds_nothing(tmp_path: Path, seed: int) -> None:
+    rep = synth_and_run(tmp_path, ['none'], seed, [])
+    assert rep['_hidden']['effects'] == {}
+    assert rep['selected'] == [] and rep['ambiguous'] == [], [
+        (c['effect'], c['delta_bic'], c['heldout_gain_se']) for c in rep['candidates']
+    ]
+    assert rep['gap_reduction'] == 0.0
+    assert not (tmp_path / 'out' / 'augmented_model.yaml').exists()
