@@ -302,7 +302,6 @@ class _Shared:
     """Constants of the geometry in the solver's forms."""
 
     r: FloatArray  # (U, 3) site offsets
-    ry: FloatArray  # (U, 1)
     r1: FloatArray  # (U, 4) offsets and a column of ones: r1^T fn = (sum fn r, sum fn)
     rr: FloatArray  # (U, 6) the unique entries of r r^T (xx, yy, zz, xy, xz, yz)
     inertia: FloatArray  # (3, 3)
@@ -336,7 +335,6 @@ def _shared(geom: Geometry) -> _Shared:
     )
     return _Shared(
         r=r,
-        ry=r[:, 1:2].copy(),
         r1=np.concatenate([r, np.ones((len(r), 1))], 1),
         rr=rr,
         inertia=geom.inertia,
