@@ -44,8 +44,12 @@ def _ros_class(msgtype: str) -> Any:
 
 
 def _read_inputs(bag: Path) -> list[tuple[int, str, bytes]]:
-    """(receive time [ns], topic, CDR bytes) of the input topics, in bag order."""
+    """(receive time [ns], topic, CDR bytes) of the input topics, in bag order; every
+    message is checked to deserialise here, so the timed replay can publish the bytes
+    as they are (and a corrupt message is named before anything is played)."""
     from rosbags.rosbag2 import Reader
+
+    from .bagio import typestore
 
     if not bag.exists():
         msg = f'bag {bag} does not exist'
@@ -74,6 +78,16 @@ def _read_inputs(bag: Path) -> list[tuple[int, str, bytes]]:
     if not any(topic == TORQUE_TOPIC for _, topic, _ in items):
         msg = f'bag {bag}: no messages on {TORQUE_TOPIC}'
         raise BagError(msg)
+    ts = typestore()
+    for i, (t_ns, topic, data) in enumerate(items):
+        try:
+            ts.deserialize_cdr(data, INPUTS[topic])
+        except Exception as err:
+            msg = (
+                f'bag {bag}: message {i} on {topic} (t = {t_ns * 1e-9:.6f} s) does not '
+                f'deserialise as {INPUTS[topic]}: {type(err).__name__}: {err}'
+            )
+            raise BagError(msg) from err
     return items
 
 
@@ -254,7 +268,7 @@ def replay(
             delay = due - time.monotonic()
             if delay > 0.0:
                 time.sleep(delay)
-            pubs[topic].publish(deserialize_message(data, classes[topic]))
+            pubs[topic].publish(data)  # checked CDR bytes, as recorded
             n_torque += topic == TORQUE_TOPIC
         # every torque input gives one displacement output; wait for them (or for quiet)
         last = [counts['/phrii/relative_displacement'], time.monotonic()]
