@@ -10,6 +10,7 @@ sim_node:
     torque_input: mcp_torque      # model input driven by that torque
     max_torque: 1.0               # [N m] larger |torque| gives an invalid estimate
     max_tension: 200.0            # [N] largest plausible strap tension
+    max_rotation_deg: 30.0        # [deg] attachment rotated further: not held, invalid estimate
     tension_timeout: 0.5          # [s] strap tension older than this (by stamp) is stale
     frame_id: metacarpal          # frame of the pressure map and markers
     attachment: metacarpal_plate  # attachment whose pose is published

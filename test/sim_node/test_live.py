@@ -125,3 +125,30 @@ def test_dynamic_mode_settles_to_the_quasi_static_estimate() -> None:
     rq = qs.torque(1.0, 0.3)
     assert rd.estimate is not None and rq.estimate is not None
     np.testing.assert_allclose(rd.estimate.rotation, rq.estimate.rotation, atol=1e-6)
+
+
+def test_attachment_not_held_is_invalid_and_leaves_no_trace() -> None:
+    # a very elastic strap at low pretension: past about 0.38 N m the interface no longer
+    # holds the plate and the quasi-static solution swings it round (tens of degrees)
+    net = load_network(REPO / 'config' / 'maestro_index.yaml')
+    model = compile_model(net.with_effect('strap_elasticity', stiffness_n_per_m=2000.0))
+    live = LiveEstimator(model)
+    ref = LiveEstimator(model)
+    torques = np.linspace(0.01, 0.36, 36)
+    for i, t in enumerate(torques):
+        for lv in (live, ref):
+            lv.tension(0.1 * i, STRAPS, [2.0, 2.0])
+            assert lv.torque(0.1 * i, float(t)).valid
+    angle = abs(live.torque(3.6, 0.36).estimate.angle_deg())  # type: ignore[union-attr]
+    assert 10.0 < angle < 30.0
+    ref.torque(3.6, 0.36)
+    live.tension(3.7, STRAPS, [2.0, 2.0])
+    bad = live.torque(3.7, 0.5)
+    assert not bad.valid and 'did not hold' in bad.reason, bad.reason
+    assert live.counters.problems.get('range', 0) == 1
+    # the next good input continues from the last good state, as if 0.5 N m never came
+    for lv in (live, ref):
+        lv.tension(3.8, STRAPS, [2.0, 2.0])
+    a, b = live.torque(3.8, 0.3), ref.torque(3.8, 0.3)
+    assert a.estimate is not None and b.estimate is not None
+    np.testing.assert_allclose(a.estimate.rotation, b.estimate.rotation, atol=1e-12)

@@ -50,6 +50,13 @@ class Estimator:
         self._prev = None
         self._t = None
 
+    def snapshot(self) -> tuple[Equilibrium | None, Equilibrium | None, float | None]:
+        """The state that :meth:`restore` brings back (to undo a step)."""
+        return self._last, self._prev, self._t
+
+    def restore(self, state: tuple[Equilibrium | None, Equilibrium | None, float | None]) -> None:
+        self._last, self._prev, self._t = state
+
     def _predicted(self, u: FloatArray) -> Equilibrium:
         """Warm start: the last solution, moved along the last step in proportion to how
         far the inputs move in the same direction (secant predictor; inputs from a
@@ -84,13 +91,19 @@ class Estimator:
             if self.mode is Mode.DYNAMIC:
                 eq.v = np.zeros_like(eq.q)
         elif self.mode is Mode.QUASI_STATIC:
-            eq = solve_steady(
-                self.model,
-                u,
-                guess=self._predicted(u),
-                history=self._last.history,
-                dt=dt if dt else None,
-            )
+            guess = self._predicted(u)
+            try:
+                eq = solve_steady(
+                    self.model, u, guess=guess, history=self._last.history, dt=dt if dt else None
+                )
+            except SolverError:
+                if guess is self._last:
+                    raise
+                # the extrapolated start can land beyond a sharp change (gross slip, a
+                # site lifting off) where Newton fails; the last solution is the safe start
+                eq = solve_steady(
+                    self.model, u, guess=self._last, history=self._last.history, dt=dt or None
+                )
         else:
             eq = self._last
             remaining = dt or 0.0

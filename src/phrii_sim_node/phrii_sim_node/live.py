@@ -32,6 +32,9 @@ class LiveConfig:
     tension_timeout: float = 0.5  # [s] strap tension older than this (by stamp) is stale
     max_tension: float = 200.0  # [N] larger tensions are rejected as implausible
     torque_input: str = 'mcp_torque'  # model input driven by the MCP torque
+    # [deg] an attachment rotated further than this relative to its bone has not been
+    # held by the interface (it slid or tipped off): the lumped units are not valid there
+    max_rotation_deg: float = 30.0
 
 
 @dataclass
@@ -157,6 +160,7 @@ class LiveEstimator:
         u[self._tq_idx] = torque
         u[self._pre_idx] = tension
         t0 = time.perf_counter()
+        before = self.est.snapshot()
         try:
             step = self.est.step(stamp, u)
         except (SolverError, InputError) as err:
@@ -164,6 +168,16 @@ class LiveEstimator:
         dt = time.perf_counter() - t0
         c.solve_times.append(dt)
         self._last_stamp = stamp
+        rot = np.degrees(np.abs(step.estimate.rotation).max(axis=1))
+        if rot.max() > self.config.max_rotation_deg:
+            a = int(rot.argmax())
+            name = self.model.attachment_names[a]
+            self.est.restore(before)  # as after a failed solve: the step left no trace
+            reason = (
+                f'attachment {name} rotated {rot[a]:.1f} deg (> {self.config.max_rotation_deg:g}): '
+                'the interface did not hold it (slid or tipped off)'
+            )
+            return self._invalid(stamp, torque, tension, reason, 'range')
         c.estimates += 1
         return Result(stamp, step.estimate, '', torque, tension.copy(), dt)
 

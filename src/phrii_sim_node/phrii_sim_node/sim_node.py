@@ -61,6 +61,11 @@ PARAMS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
         (0.0, 10.0),
     ),
     'max_tension': (200.0, 'largest plausible strap tension [N]', (0.0, 1000.0)),
+    'max_rotation_deg': (
+        30.0,
+        'an attachment rotated further than this [deg] was not held: invalid estimate',
+        (0.0, 180.0),
+    ),
     'tension_timeout': (0.5, 'strap tension older than this (by stamp) is stale [s]', (0.0, 60.0)),
     'frame_id': ('metacarpal', 'frame of the pressure map and markers (the ground bone)', None),
     'attachment': ('metacarpal_plate', 'attachment whose pose is published', None),
@@ -131,6 +136,7 @@ class SimNode(Node):
             float(p['tension_timeout']),
             float(p['max_tension']),
             str(p['torque_input']),
+            float(p['max_rotation_deg']),
         )
         self.live = LiveEstimator(self.model, cfg)
         self.joint = str(p['mcp_joint'])
