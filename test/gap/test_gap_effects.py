@@ -6,6 +6,7 @@ ten seeds. Every session comes from a truth model that also differs from the bas
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -13,12 +14,13 @@ import pytest
 
 from .conftest import named, synth_and_run
 
-# (effect, seed, given parameters, widened-prior sensitivity): the other parameters are
-# drawn from the synthetic ranges
+# (effect, seed, given parameters, protocol, widened-prior sensitivity): the other
+# parameters are drawn from the synthetic ranges. Slip needs the ramps of 'short' (on
+# 'steps' nothing qualifies); the others are named from its steps alone.
 SINGLE = [
-    ('interface_slip', 3, ['--param', 'interface_slip.mu=0.3'], False),
-    ('series_compliance', 3, [], True),
-    ('viscoelastic_relaxation', 3, [], False),
+    ('interface_slip', 3, ['--param', 'interface_slip.mu=0.3'], 'short', False),
+    ('series_compliance', 3, [], 'steps', True),
+    ('viscoelastic_relaxation', 3, [], 'steps', False),
 ]
 
 
@@ -49,12 +51,14 @@ def check_priors_and_sensitivity(rep: dict[str, Any], effect: str) -> None:
 
 
 @pytest.mark.parametrize(
-    ('effect', 'seed', 'given', 'sensitivity'), SINGLE, ids=[s[0] for s in SINGLE]
+    ('effect', 'seed', 'given', 'protocol', 'sensitivity'), SINGLE, ids=[s[0] for s in SINGLE]
 )
 def test_hidden_alone_named_and_gap_halved(
-    tmp_path: Path, effect: str, seed: int, given: list[str], sensitivity: bool
+    tmp_path: Path, effect: str, seed: int, given: list[str], protocol: str, sensitivity: bool
 ) -> None:
-    rep = synth_and_run(tmp_path, [effect], seed, given, run_extra=() if sensitivity else None)
+    rep = synth_and_run(
+        tmp_path, [effect], seed, given, protocol, run_extra=() if sensitivity else None
+    )
     check_single(rep, effect)
     if sensitivity:
         check_priors_and_sensitivity(rep, effect)
@@ -62,9 +66,10 @@ def test_hidden_alone_named_and_gap_halved(
 
 def test_two_hidden_effects_both_found(tmp_path: Path) -> None:
     """Stiffening (pretension-dependent) and co-contraction (any pretension): the two
-    pretensions of the protocol separate them."""
+    pretensions of the protocol separate them. Co-contraction, the larger, is found first;
+    stiffening qualifies only once it is in."""
     pair = ['tissue_strain_stiffening', 'co_contraction_thickening']
-    rep = synth_and_run(tmp_path, pair, 7, [])
+    rep = synth_and_run(tmp_path, pair, 7, [], 'steps')
     assert sorted(named(rep)) == sorted(pair)
     assert rep['gap_reduction'] >= 0.5
     truth = rep['_hidden']['effects']['co_contraction_thickening']
@@ -72,9 +77,21 @@ def test_two_hidden_effects_both_found(tmp_path: Path) -> None:
     assert got['params']['gain_m_per_nm'] == pytest.approx(truth['gain_m_per_nm'], rel=0.25)
 
 
+#: the no-effect protocol: 0.5 N m each way at 3 and 8 N (6.4 s, to keep ten runs cheap)
+NONE_PROTOCOL = {
+    'segments': [
+        {'kind': 'step', 'torque': tq, 'duration': d, 'pretension': pre}
+        for pre in (3.0, 8.0)
+        for tq, d in ((0.0, 0.8), (0.5, 0.8), (0.0, 0.4), (-0.5, 0.8), (0.0, 0.4))
+    ]
+}
+
+
 @pytest.mark.parametrize('seed', range(1, 11))
 def test_no_effect_hidden_finds_nothing(tmp_path: Path, seed: int) -> None:
-    rep = synth_and_run(tmp_path, ['none'], seed, [])
+    protocol = tmp_path / 'protocol.yaml'
+    protocol.write_text(json.dumps(NONE_PROTOCOL))  # YAML is a superset of JSON
+    rep = synth_and_run(tmp_path, ['none'], seed, [], str(protocol))
     assert rep['_hidden']['effects'] == {}
     assert rep['selected'] == [] and rep['ambiguous'] == [], [
         (c['effect'], c['delta_bic'], c['heldout_gain_se']) for c in rep['candidates']

@@ -90,11 +90,15 @@ def test_augmented_config_loads_and_tracks_better(stiffening: dict[str, Any]) ->
 
 
 # the other effects, two effects together and ten no-effect seeds: test_gap_effects.py
+# strap elasticity needs the ramps of 'short' (on 'steps' its held-out gain is -0.9 SE)
 @pytest.mark.parametrize(
-    ('effect', 'seed'), [('co_contraction_thickening', 3), ('strap_elasticity', 3)]
+    ('effect', 'seed', 'protocol'),
+    [('co_contraction_thickening', 3, 'steps'), ('strap_elasticity', 3, 'short')],
 )
-def test_hidden_effect_named_and_gap_halved(tmp_path: Path, effect: str, seed: int) -> None:
-    rep = synth_and_run(tmp_path, [effect], seed, [])
+def test_hidden_effect_named_and_gap_halved(
+    tmp_path: Path, effect: str, seed: int, protocol: str
+) -> None:
+    rep = synth_and_run(tmp_path, [effect], seed, [], protocol)
     assert [s['effect'] for s in rep['selected']] == [effect]
     assert rep['gap_reduction'] >= 0.5
     truth = rep['_hidden']['effects'][effect]

@@ -2,7 +2,7 @@
 
     phrii-gap run --measured BAG [--measured BAG2] [--model CONFIG] --out DIR [--pick NAME]
     phrii-gap synth --effect NAME|none [--effect NAME2] [--param NAME.P=V] --seed S
-                    --out BAG --truth TRUTH.yaml [--protocol maestro|short|tiny|single|FILE]
+                    --out BAG --truth TRUTH.yaml [--protocol maestro|short|tiny|steps|single|FILE]
     phrii-gap plan --model CONFIG --protocol P [--effect NAME] [--out DIR]
 
 Bad input ends with one line on stderr and exit status 1; nothing is half-written.

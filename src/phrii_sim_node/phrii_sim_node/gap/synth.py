@@ -51,7 +51,7 @@ class SynthOptions:
 
 def protocol_named(spec: str) -> ses.Protocol:
     """'maestro' (paper Experiment 1), 'short' (a small session for tests), 'tiny' (half of
-    'short', at 5 N), 'single' (extension steps at one
+    'short', at 5 N), 'steps' ('short' without its ramps), 'single' (extension steps at one
     pretension), or a YAML file {segments: [...]}."""
     if spec == 'maestro':
         return ses.maestro_protocol()
@@ -59,6 +59,9 @@ def protocol_named(spec: str) -> ses.Protocol:
         return ses.maestro_protocol(pretensions=(3.0, 8.0), torques=(0.25, 0.5), hold=0.8, ramp=1.0)
     if spec == 'tiny':
         return ses.maestro_protocol(pretensions=(5.0,), torques=(0.25, 0.5), hold=0.8, ramp=1.0)
+    if spec == 'steps':
+        full = ses.maestro_protocol(pretensions=(3.0, 8.0), torques=(0.25, 0.5), hold=0.8)
+        return ses.Protocol(tuple(s for s in full.segments if s.kind == 'step'))
     if spec == 'single':
         segs = [ses.Segment('step', 0.0, 1.0, 5.0)]
         for tq in (0.1, 0.2, 0.3, 0.4, 0.5, 0.3, 0.1):
@@ -66,7 +69,7 @@ def protocol_named(spec: str) -> ses.Protocol:
         return ses.Protocol(tuple(segs))
     p = Path(spec)
     if not p.is_file():
-        msg = f'protocol "{spec}": not maestro|short|tiny|single and no such file'
+        msg = f'protocol "{spec}": not maestro|short|tiny|steps|single and no such file'
         raise GapConfigError(msg)
     try:
         doc = load_yaml(p.read_text())

@@ -300,12 +300,21 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
     ambiguous: list[str] = []
     todo = list(catalogue.names())
     while todo:
+        misfit_p = float(stats.chi2.sf(current.chi2, max(current.n_res - current.k, 1)))
+        if rounds and misfit_p >= GAP_P:
+            # nothing can qualify once the model fits within the noise: not fitted (round 1
+            # always is, so every effect has a score)
+            rounds.append(
+                Round(
+                    current, [], None, note=f'the model fits within the noise (p = {misfit_p:.2g})'
+                )
+            )
+            break
         jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
             ((*selected, e), current.values, e, opts.max_nfev) for e in todo
         ]
         fits = fit_many(net, sessions, jobs, opts.jobs)
         cands = []
-        misfit_p = float(stats.chi2.sf(current.chi2, max(current.n_res - current.k, 1)))
         for e, f in zip(todo, fits, strict=True):
             dbic = f.bic - current.bic
             gain = cv_gain_se(current, f)
