@@ -134,11 +134,12 @@ static void evaluate(const Net *z, const double *P, const double *V, double *F, 
         K[a * N + b] += -kn * nxv * nyv - kt * txv * tyv + c * txv * nyv;
         K[b * N + a] += -kn * nyv * nxv - kt * tyv * txv + c * tyv * nxv;
         K[b * N + b] += -kn * nyv * nyv - kt * tyv * tyv + c * tyv * nyv;
-        site[5 * u] = delta;
-        site[5 * u + 1] = fn;
-        site[5 * u + 2] = ft;
-        site[5 * u + 3] = f_tr;
-        site[5 * u + 4] = ut;
+        /* per-site results, field-major: delta, fn, ft, f_trial, ut (each U long) */
+        site[u] = delta;
+        site[U + u] = fn;
+        site[2 * U + u] = ft;
+        site[3 * U + u] = f_tr;
+        site[4 * U + u] = ut;
         if (C) {
             double cg = on ? gate * z->cn[u] : 0.0, ctu = z->ct[u];
             C[a * N + a] += -cg * nxv * nxv - ctu * txv * txv;
@@ -590,7 +591,7 @@ static struct PyModuleDef module = {
 };
 
 /* bumped with every change of the array layout; kernel.py refuses a stale build */
-#define LAYOUT_VERSION 1
+#define LAYOUT_VERSION 2
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *mod = PyModule_Create(&module);

@@ -19,6 +19,8 @@ Layout (all C-contiguous; built once per model, except ``inputs``):
 * inputs (float64): anchor[2U]; normal[2U]; tangent[2U]; thickening[U]; slip[U];
   relax[U]; factor[U]; pretension[S]; fastened[S]; seg_k[S]; force_vec[2NF];
   tau[NM]; q0[N]; v0[N]; dt (<= 0: static)
+* outputs (float64, written): F[N]; K[N*N]; C[N*N]; per-site delta, fn, ft, f_trial,
+  ut (field-major, 5*U); tension[S]
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from numpy.typing import NDArray
 
 from .model import FORCE_SMOOTHING_N, FRICTION_BLEND, FRICTION_HARDENING, Forces, Model, Prepared
 
-LAYOUT_VERSION = 1  # as in _kernel.c
+LAYOUT_VERSION = 2  # as in _kernel.c
 
 try:
     from . import _kernel  # type: ignore[attr-defined]
@@ -166,11 +168,13 @@ def newton(
     )
     q = np.array(q, dtype=float)
     lam = np.array(lam, dtype=float)
-    F = np.empty(N)
-    K = np.empty((N, N))
-    C = np.empty((N, N))
-    site = np.empty((U, 5))
-    tension = np.empty(S)
+    # one output buffer: F (N), K (N, N), C (N, N), per-site fields (5, U), tensions (S)
+    out = np.empty(N + 2 * N * N + 5 * U + S)
+    F = out[:N]
+    K = out[N : N + N * N].reshape(N, N)
+    C = out[N + N * N : N + 2 * N * N].reshape(N, N)
+    site = out[N + 2 * N * N : N + 2 * N * N + 5 * U].reshape(5, U)
+    tension = out[N + 2 * N * N + 5 * U :]
     status, it, rmax = _kernel.newton(
         lay.ints, lay.stat, inp, q, lam, F, K, C, site, tension, tol, max_iter
     )
@@ -180,11 +184,11 @@ def newton(
         f=F,
         K=K,
         C=None if dyn is None else C,
-        delta=site[:, 0].copy(),
-        fn=site[:, 1].copy(),
-        ft=site[:, 2:3].copy(),
-        f_trial=site[:, 3:4].copy(),
-        ut=site[:, 4:5].copy(),
+        delta=site[0],
+        fn=site[1],
+        ft=site[2][:, None],
+        f_trial=site[3][:, None],
+        ut=site[4][:, None],
         tension=tension,
     )
     return q, lam, forces, int(it), float(rmax)

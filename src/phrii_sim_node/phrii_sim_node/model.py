@@ -601,15 +601,17 @@ def prepare(model: Model, u: FloatArray, fastened: FloatArray | None = None) -> 
         names = list(model.input_names)
         msg = f'inputs need shape ({len(names)},) for {names}, got {u.shape}'
         raise InputError(msg)
-    bad = [model.input_names[i] for i in np.flatnonzero(~np.isfinite(u))]
-    if bad:
+    ul = u.tolist()
+    if not all(map(math.isfinite, ul)):
+        bad = [n for n, v in zip(model.input_names, ul, strict=True) if not math.isfinite(v)]
         msg = f'input(s) not finite: {bad}'
         raise InputError(msg)
     pretension = u[model.pretension_index]
-    for name, t in zip(model.strap_names, pretension, strict=True):
-        if t < 0.0:
-            msg = f'strap "{name}" pretension {t} N is negative'
-            raise InputError(msg)
+    if len(pretension) and min(pretension.tolist()) < 0.0:
+        for name, t in zip(model.strap_names, pretension.tolist(), strict=True):
+            if t < 0.0:
+                msg = f'strap "{name}" pretension {t} N is negative'
+                raise InputError(msg)
     R, o, anchor, normal, tangent, fdir = _geometry(model, u)
     torque = np.abs(u[model.thickening_inputs]).sum() if len(model.thickening_inputs) else 0.0
     seg_pre = pretension[model.seg_strap]
@@ -641,15 +643,15 @@ def cached(model: Model, key: bytes, build: Callable[[], T]) -> T:
     return hit  # type: ignore[return-value]
 
 
+def _angle_inputs(model: Model) -> IntArray:
+    return np.array([i for i in model.bone_angle_input if i >= 0], dtype=np.int64)
+
+
 def _geometry(model: Model, u: FloatArray) -> tuple[FloatArray, ...]:
     """Bone poses and the world-frame site anchors, normals, tangents and force
     directions for the angle inputs in ``u``; the last result is kept (a node at a
     fixed angle, or a sweep over torque, computes it once)."""
-    angle_idx = cached(
-        model,
-        b'angle_inputs',
-        lambda: np.array([i for i in model.bone_angle_input if i >= 0], dtype=np.int64),
-    )
+    angle_idx = cached(model, b'angle_inputs', lambda: _angle_inputs(model))
     key = u[angle_idx].tobytes()
     last: list[Any] = cached(model, b'geometry', lambda: [None, ()])
     if last[0] == key:
@@ -683,7 +685,10 @@ def _fastened_lengths(
 ) -> FloatArray:
     if len(model.seg_i) == 0:
         return model.seg_l0
-    key = np.concatenate([seg_pre, u[[i for i in model.bone_angle_input if i >= 0]]]).tobytes()
+    key = (
+        seg_pre.tobytes()
+        + u[cached(model, b'angle_inputs', lambda: _angle_inputs(model))].tobytes()
+    )
     table: dict[bytes, FloatArray] = model.cache.setdefault(b'fastened', {})  # type: ignore[arg-type,assignment]
     hit = table.get(key)
     if hit is not None:
@@ -954,10 +959,15 @@ def friction_bound(model: Model, fn: FloatArray) -> FloatArray:
 
 def contact_states(model: Model, forces: Forces) -> NDArray[np.int64]:
     """Per-site :class:`ContactState` from evaluated forces."""
-    lifted = (forces.fn <= 0.0) | (forces.delta < 0.0)
-    bound = friction_bound(model, forces.fn)
-    slipping = np.any(np.abs(forces.f_trial) > bound[:, None] + 1e-12, axis=1)
-    out = np.full(model.n_sites, int(ContactState.IN_CONTACT), dtype=np.int64)
-    out[slipping] = int(ContactState.SLIPPING)
-    out[lifted] = int(ContactState.LIFTED_OFF)
-    return out
+    mu = cached(model, b'mu_list', lambda: model.mu.tolist())
+    out = []
+    for m_, fn, d, trial in zip(
+        mu, forces.fn.tolist(), forces.delta.tolist(), forces.f_trial.tolist(), strict=True
+    ):
+        if fn <= 0.0 or d < 0.0:
+            out.append(int(ContactState.LIFTED_OFF))
+        elif math.isfinite(m_) and max(abs(x) for x in trial) > m_ * fn + 1e-12:
+            out.append(int(ContactState.SLIPPING))
+        else:
+            out.append(int(ContactState.IN_CONTACT))
+    return np.array(out, dtype=np.int64)
