@@ -90,7 +90,6 @@ def default_model_config() -> Path:
             return p
     except Exception:
         pass
-    import sys
 
     for p in (
         Path(sys.prefix) / 'share' / 'phrii_sim_node' / 'config' / 'maestro_index.yaml',
@@ -409,10 +408,6 @@ def make_executor() -> Any:
 
 
 def main(args: list[str] | None = None) -> int:
-    # Two threads share the GIL here: the executor taking inputs and the solver worker.
-    # With the default 5 ms switch interval a new input can wait that long for the
-    # executor thread to run; 0.2 ms keeps the hand-off well under the 1 kHz period.
-    sys.setswitchinterval(2e-4)
     rclpy.init(args=args)
     try:
         node = SimNode()
