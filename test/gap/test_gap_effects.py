@@ -6,7 +6,6 @@ ten seeds. Every session comes from a truth model that also differs from the bas
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -77,21 +76,10 @@ def test_two_hidden_effects_both_found(tmp_path: Path) -> None:
     assert got['params']['gain_m_per_nm'] == pytest.approx(truth['gain_m_per_nm'], rel=0.25)
 
 
-#: the no-effect protocol: 0.5 N m each way at 3 and 8 N (6.4 s, to keep ten runs cheap)
-NONE_PROTOCOL = {
-    'segments': [
-        {'kind': 'step', 'torque': tq, 'duration': d, 'pretension': pre}
-        for pre in (3.0, 8.0)
-        for tq, d in ((0.0, 0.8), (0.5, 0.8), (0.0, 0.4), (-0.5, 0.8), (0.0, 0.4))
-    ]
-}
-
-
 @pytest.mark.parametrize('seed', range(1, 11))
 def test_no_effect_hidden_finds_nothing(tmp_path: Path, seed: int) -> None:
-    protocol = tmp_path / 'protocol.yaml'
-    protocol.write_text(json.dumps(NONE_PROTOCOL))  # YAML is a superset of JSON
-    rep = synth_and_run(tmp_path, ['none'], seed, [], str(protocol))
+    """On 'steps' (the short protocol without its ramps, to keep ten runs cheap)."""
+    rep = synth_and_run(tmp_path, ['none'], seed, [], 'steps')
     assert rep['_hidden']['effects'] == {}
     assert rep['selected'] == [] and rep['ambiguous'] == [], [
         (c['effect'], c['delta_bic'], c['heldout_gain_se']) for c in rep['candidates']
