@@ -112,3 +112,15 @@ def test_kernel_failure_falls_back_to_python_reason(monkeypatch: pytest.MonkeyPa
         solvers._newton(*args, np.zeros(m.n_sites), None, 1e-10, 1)
     assert str(with_kernel.value) == str(without.value)
     assert 'did not converge in 1 iterations' in str(with_kernel.value)
+
+
+def test_fallbacks_off_raises_at_once() -> None:
+    # a Newton that cannot converge in one iteration: with fallbacks the solve still
+    # succeeds (pseudo-transient settling), without them it raises Newton's reason
+    m = _models()[0]
+    u = m.inputs({'mcp_torque': 0.45, 'pretension:proximal_strap': 2.0})
+    only_newton = r'did not converge in 1 iterations \(residual [^;]*\)$'  # no fall-backs
+    with pytest.raises(solvers.SolverError, match=only_newton):
+        solve_steady(m, u, history=History.zero(m), max_iter=1, fallbacks=False)
+    eq = solve_steady(m, u, history=History.zero(m), max_iter=1)
+    assert eq.residual <= 1e-10

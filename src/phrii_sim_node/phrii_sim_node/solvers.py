@@ -186,11 +186,16 @@ def solve_steady(
     dt: float | None = None,
     tol: float = 1e-10,
     max_iter: int = 60,
+    *,
+    fallbacks: bool = True,
 ) -> Equilibrium:
     """Static equilibrium for inputs ``u``, warm-started from ``guess``.
 
     ``dt`` None: history states held (slip) and fully relaxed (Maxwell); a
     number: a quasi-static step of that length [s] from ``history``.
+    ``fallbacks`` False: raise as soon as Newton from the start fails, without the
+    (much slower) pseudo-transient settling and load continuation, for callers that
+    have a cheaper way round first.
     """
     prep = prepare(model, u)
     hist = (
@@ -204,6 +209,8 @@ def solve_steady(
     try:
         return _newton(model, prep, q0, lam0, hist, factor, None, tol, max_iter)
     except SolverError as first:
+        if not fallbacks:
+            raise
         reasons = [str(first)]
     # Newton alone failed: let the damped dynamics settle (pseudo-transient), then load
     # continuation from the unloaded state

@@ -66,16 +66,26 @@ def _solve(
             base = u.copy()
             base[list(model.input_names).index('mcp_torque')] = 0.0
             start = solve_steady(model, base, history=hist)
-            return _continuation(model, start, u, None)
+            try:
+                return _continuation(model, start, u, None)
+            except SolverError:
+                return solve_steady(model, u, guess=start, history=hist)
     guesses = [g for g in (warm, prev) if g is not None]
     last_err: SolverError | None = None
+    # Newton from each start, then sub-steps, and only then the core's slow fall-backs
     for g in guesses:
         try:
-            return solve_steady(model, u, guess=g, history=carried_history(prev), dt=dt)
+            return solve_steady(
+                model, u, guess=g, history=carried_history(prev), dt=dt, fallbacks=False
+            )
         except SolverError as err:
             last_err = err
     try:
         return _continuation(model, prev, u, dt)
+    except SolverError:
+        pass
+    try:
+        return solve_steady(model, u, guess=prev, history=carried_history(prev), dt=dt)
     except SolverError as err:
         msg = f'{err} (also after {last_err})'
         raise SolverError(msg) from err
@@ -95,9 +105,12 @@ def _continuation(model: Model, prev: Equilibrium, u: FloatArray, dt: float | No
                     guess=eq,
                     history=carried_history(eq),
                     dt=None if dt is None else SUBSTEP_S,
+                    fallbacks=False,
                 )
             rest = None if dt is None else max(dt - (n - 1) * SUBSTEP_S, SUBSTEP_S)
-            return solve_steady(model, u, guess=eq, history=carried_history(eq), dt=rest)
+            return solve_steady(
+                model, u, guess=eq, history=carried_history(eq), dt=rest, fallbacks=False
+            )
         except SolverError as e:
             err = e
     assert err is not None
