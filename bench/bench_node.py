@@ -122,7 +122,12 @@ def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, 
         node.destroy_node()
         rclpy.try_shutdown()
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=10)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            print(f'{cmd[-1]} did not exit on SIGINT within 10 s; killed', flush=True)
+            proc.kill()
+            proc.wait()
 
 
 def main() -> int:

@@ -281,6 +281,18 @@ def test_burst_faster_than_solving_answers_newest_and_counts_skipped(
         assert live.torque(1.001, 0.1, retry=True).valid
         live.tension(1.9, straps, [3.0, 3.0])
         live.spin_until(lambda: False, 0.3)
+        # two inputs back to back (a controller's jitter): both answered, none skipped
+        pair = [1.95, 1.9501]
+        for t in pair:
+            m = live.JointState()
+            live._stamp(m, t)
+            m.name, m.effort = ['index_mcp'], [0.2]
+            live.tq.publish(m)
+        want = {(1, round((t - 1.0) * 1e9)) for t in pair}
+        assert live.spin_until(
+            lambda: want <= {(d.header.stamp.sec, d.header.stamp.nanosec) for d in live.disp},
+            20,
+        ), 'an input of a back-to-back pair was skipped'
         first = len(live.disp)
         n = 300
         stamps = [2.0 + 1e-4 * i for i in range(n)]

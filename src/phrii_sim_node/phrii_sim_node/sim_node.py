@@ -172,10 +172,10 @@ class SimNode(Node):
         self.tf = self._tf_broadcaster()
 
         # One thread. Each torque callback first takes every torque and tension message
-        # already waiting in the subscriptions (applying the tensions, keeping only the
-        # newest torque and counting the others as skipped), then solves for that newest
-        # input. So the node never queues without bound and never falls behind by more
-        # than one input, without a second thread competing for the GIL.
+        # already waiting in the subscriptions (tensions are applied), and of the torques
+        # keeps at most one to solve next, counting the others as skipped. So the node
+        # never queues without bound and never falls behind by more than one input,
+        # without a second thread competing for the GIL.
         self._torque_sub = self.create_subscription(
             JointState, '/maestro/mcp_torque', self._on_torque, in_qos
         )
@@ -219,12 +219,22 @@ class SimNode(Node):
             out.append(got[0])
 
     def _on_torque(self, msg: JointState) -> None:
-        for t_msg in self._take_waiting(self._tension_sub):
-            self._on_tension(t_msg)
-        newer = self._take_waiting(self._torque_sub)
-        if newer:
-            self.live.counters.skipped += len(newer)
-            msg = newer[-1]
+        # At most one input waits while one is solved: with one newer input waiting (a
+        # controller's jitter), this one is solved and then that one; with more, the
+        # node is behind, so it goes straight to the newest and counts the rest.
+        pending: JointState | None = msg
+        while pending is not None:
+            for t_msg in self._take_waiting(self._tension_sub):
+                self._on_tension(t_msg)
+            newer = self._take_waiting(self._torque_sub)
+            if len(newer) > 1:
+                self.live.counters.skipped += len(newer)
+                pending = newer.pop()
+                newer = []
+            self._solve_and_publish(pending)
+            pending = newer[0] if newer else None
+
+    def _solve_and_publish(self, msg: JointState) -> None:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         torque = None
         if self.joint in msg.name:
@@ -425,7 +435,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
