@@ -5,8 +5,7 @@ RelativeDisplacement output over the same DDS, with no model at all."""
 from __future__ import annotations
 
 import rclpy
-from phrii_sim_node.sim_node import make_executor
-from rclpy.executors import ExternalShutdownException
+from phrii_sim_node.sim_node import spin
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -33,18 +32,7 @@ class PassThrough(Node):
 
 def main() -> None:
     rclpy.init()
-    node = PassThrough()
-    executor = make_executor()  # the same executor as sim_node: the floor is like for like
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin(PassThrough())  # sim_node's own executor and loop: the floor is like for like
 
 
 if __name__ == '__main__':

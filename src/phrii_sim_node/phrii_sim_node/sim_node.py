@@ -417,19 +417,13 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
-def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = SimNode()
-    except ConfigError as err:
-        print(f'sim_node: {err}', flush=True)
-        rclpy.try_shutdown()
-        return 2
+def spin(node: Node) -> None:
+    """Spin ``node`` on :func:`make_executor` until shutdown, then destroy it and shut
+    rclpy down. Short spins, so SIGINT/SIGTERM (rclpy's handlers shut the context down)
+    end the loop with either executor."""
     executor = make_executor()
     executor.add_node(node)
     try:
-        # short spins, so SIGINT/SIGTERM (rclpy's handlers shut the context down) end
-        # the loop with either executor
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -438,6 +432,17 @@ def main(args: list[str] | None = None) -> int:
         executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = SimNode()
+    except ConfigError as err:
+        print(f'sim_node: {err}', flush=True)
+        rclpy.try_shutdown()
+        return 2
+    spin(node)
     return 0
 
 
