@@ -69,7 +69,7 @@ def applies(model: Model) -> bool:
 
 
 def layout(model: Model, max_step: float) -> Layout:
-    key = b'kernel_layout'
+    key = b'kernel_layout:' + repr(max_step).encode()  # max_step is part of the layout
     hit = model.cache.get(key)
     if hit is not None:
         return hit  # type: ignore[return-value]

@@ -644,15 +644,19 @@ def cached(model: Model, key: bytes, build: Callable[[], T]) -> T:
 
 
 def _angle_inputs(model: Model) -> IntArray:
-    return np.array([i for i in model.bone_angle_input if i >= 0], dtype=np.int64)
+    """Indices of the bone-angle inputs (computed once per model)."""
+    return cached(
+        model,
+        b'angle_inputs',
+        lambda: np.array([i for i in model.bone_angle_input if i >= 0], dtype=np.int64),
+    )
 
 
 def _geometry(model: Model, u: FloatArray) -> tuple[FloatArray, ...]:
     """Bone poses and the world-frame site anchors, normals, tangents and force
     directions for the angle inputs in ``u``; the last result is kept (a node at a
     fixed angle, or a sweep over torque, computes it once)."""
-    angle_idx = cached(model, b'angle_inputs', lambda: _angle_inputs(model))
-    key = u[angle_idx].tobytes()
+    key = u[_angle_inputs(model)].tobytes()
     last: list[Any] = cached(model, b'geometry', lambda: [None, ()])
     if last[0] == key:
         return tuple(last[1])
@@ -685,10 +689,7 @@ def _fastened_lengths(
 ) -> FloatArray:
     if len(model.seg_i) == 0:
         return model.seg_l0
-    key = (
-        seg_pre.tobytes()
-        + u[cached(model, b'angle_inputs', lambda: _angle_inputs(model))].tobytes()
-    )
+    key = seg_pre.tobytes() + u[_angle_inputs(model)].tobytes()
     table: dict[bytes, FloatArray] = model.cache.setdefault(b'fastened', {})  # type: ignore[arg-type,assignment]
     hit = table.get(key)
     if hit is not None:
@@ -957,16 +958,26 @@ def friction_bound(model: Model, fn: FloatArray) -> FloatArray:
     return np.where(finite, np.where(finite, model.mu, 0.0) * fn, np.inf)
 
 
+def friction_bound_list(model: Model, fn: list[float]) -> list[float]:
+    """:func:`friction_bound` in Python floats, for the per-solve hot paths."""
+    mu = cached(model, b'mu_list', lambda: model.mu.tolist())
+    return [m * f if math.isfinite(m) else math.inf for m, f in zip(mu, fn, strict=True)]
+
+
 def contact_states(model: Model, forces: Forces) -> NDArray[np.int64]:
     """Per-site :class:`ContactState` from evaluated forces."""
-    mu = cached(model, b'mu_list', lambda: model.mu.tolist())
+    fns = forces.fn.tolist()
     out = []
-    for m_, fn, d, trial in zip(
-        mu, forces.fn.tolist(), forces.delta.tolist(), forces.f_trial.tolist(), strict=True
+    for bound, fn, d, trial in zip(
+        friction_bound_list(model, fns),
+        fns,
+        forces.delta.tolist(),
+        forces.f_trial.tolist(),
+        strict=True,
     ):
         if fn <= 0.0 or d < 0.0:
             out.append(int(ContactState.LIFTED_OFF))
-        elif math.isfinite(m_) and max(abs(x) for x in trial) > m_ * fn + 1e-12:
+        elif max(abs(x) for x in trial) > bound + 1e-12:
             out.append(int(ContactState.SLIPPING))
         else:
             out.append(int(ContactState.IN_CONTACT))

@@ -32,10 +32,10 @@ from .model import (
     Forces,
     Model,
     Prepared,
-    cached,
     contact_states,
     evaluate,
     friction_bound,
+    friction_bound_list,
     prepare,
 )
 
@@ -152,10 +152,8 @@ def _update_history(model: Model, f: Forces, hist: History, factor: FloatArray) 
     # (delta < 0) it relaxes towards zero, so re-contact starts without a jump
     relax = hist.relax + (np.maximum(f.delta, 0.0) - hist.relax) * (1.0 - factor)
     slip = hist.slip.copy()
-    mu = cached(model, b'mu_list', lambda: model.mu.tolist())
-    fn = f.fn.tolist()
-    for u_, row in enumerate(f.f_trial.tolist()):
-        bound = mu[u_] * fn[u_] if math.isfinite(mu[u_]) else math.inf
+    bounds = friction_bound_list(model, f.fn.tolist())
+    for u_, (bound, row) in enumerate(zip(bounds, f.f_trial.tolist(), strict=True)):
         for k_, trial in enumerate(row):
             if abs(trial) > bound:
                 # displacement at which the elastic tangential force equals the bound
