@@ -9,7 +9,8 @@ bias forces x moments, at F_L = 1 N. The same configurations are solved
 
 * batched: :func:`phrii_sim_node.design.batched.solve` on all of them at once;
 * in a loop: :func:`phrii_sim_node.core.solvers.solve_steady` on the compiled network of each
-  (one compiled model per profile, warm-started along the sweep), on an evenly spaced
+  (one compiled model per profile, warm-started in position along the sweep, with no slip
+  history), on an evenly spaced
   subset of ``--loop`` configurations, whose rate stands for the whole sweep.
 
 Reported: evaluations per second of each (batched: best and median wall time of
@@ -29,7 +30,7 @@ import numpy as np
 from phrii_sim_node.core.model import Model, compile_model
 from phrii_sim_node.core.network import parse_network
 from phrii_sim_node.core.outputs import estimate
-from phrii_sim_node.core.solvers import solve_steady
+from phrii_sim_node.core.solvers import History, solve_steady
 from phrii_sim_node.design import batched, sweep
 from phrii_sim_node.design import interface as itf
 from phrii_sim_node.io import stiffness_map as smio
@@ -105,10 +106,13 @@ def main() -> None:
         mod = model(int(pg[j]))
         if pg[j] != last:
             guess, last = None, int(pg[j])
+        # warm-started in position only: a guess's slip history (a lifted point's spring
+        # returned to rest) would make it a different steady state from the batched one
         eq = solve_steady(
             mod,
             mod.inputs(bias_force=biases[b[j]], external_force=1.0, external_moment=moments[m[j]]),
             guess=guess,
+            history=History.zero(mod),
         )
         guess = eq
         peaks.append(estimate(mod, eq).peak_pressure)

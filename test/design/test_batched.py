@@ -149,27 +149,39 @@ def test_rejects_networks_it_does_not_cover() -> None:
         bt.geometry(compile_model(load_network(REPO / 'config' / 'maestro_index.yaml')))
 
 
-def test_patched_ramp_is_the_core_ramp() -> None:
-    from phrii_sim_node.core.curves import ramp, ramp_slope
-
-    x = np.linspace(-3e-5, 3e-5, 1001).reshape(7, 143)
-    f, s = bt._ramp(x, 1e-5, slope=True)
-    np.testing.assert_allclose(f, ramp(x, 1e-5), rtol=1e-14, atol=1e-20)
-    assert s is not None
-    np.testing.assert_allclose(s, ramp_slope(x, 1e-5), rtol=1e-14, atol=1e-20)
-    f2, s2 = bt._ramp(x, 1e-5)
-    assert s2 is None
-    np.testing.assert_array_equal(f2, f)
-
-
-def test_jacobian_is_the_residual_derivative(
+def test_near_tipping_held_equals_general_and_not_held_has_none(
     write_map: Callable[..., Path], rng: np.random.Generator
 ) -> None:
-    """Central differences in (translation, left rotation increment) on random states with
-    every load term (keeps Newton quadratic; equality alone would not see a wrong one)."""
-    models = _models(write_map, rng, 6, PIECEWISE, extra_loads=True)
+    """Around the tipping moment: a configuration the batched path holds is the general
+    solver's equilibrium, and one it gives up on (from statics or after Newton stalls) has
+    none for the general solver either (Newton alone; its fall-backs only take longer)."""
+    models = _models(write_map, rng, 8)
     geom = bt.geometry(models[0])
     n = len(models)
+    bias = rng.uniform(0.5, 1.5, n)
+    moment = (bias + 1.0) * rng.uniform(0.018, 0.024, n)
+    u = geom.inputs(bias_force=bias, external_force=1.0, external_moment=moment)
+    res = bt.solve(geom, bt.curves(models), u)
+    assert 0 < res.converged.sum() < n
+    assert np.any(~res.converged & (res.iterations > 0))  # Newton, not statics, gave up
+    for b, model in enumerate(models):
+        inputs = model.inputs(**dict(zip(geom.input_names, u[b], strict=True)))
+        if not res.converged[b]:
+            with pytest.raises(SolverError):
+                solve_steady(model, inputs, fallbacks=False)
+            continue
+        est = estimate(model, solve_steady(model, inputs))
+        np.testing.assert_allclose(
+            res.pressure[b], est.pressure, rtol=1e-9, atol=1e-9 * est.pressure.max()
+        )
+
+
+def _random_states(
+    write_map: Callable[..., Path], rng: np.random.Generator, n: int
+) -> tuple[bt._Shared, bt._Sys, np.ndarray, np.ndarray]:
+    """n random piecewise-padded systems with every load term, at random states."""
+    models = _models(write_map, rng, n, PIECEWISE, extra_loads=True)
+    geom = bt.geometry(models[0])
     u = geom.inputs(
         bias_force=rng.uniform(1.0, 4.0, n),
         external_force=1.0,
@@ -178,25 +190,70 @@ def test_jacobian_is_the_residual_derivative(
         twist=rng.uniform(-0.01, 0.01, n),
     )
     sh = bt._shared(geom)
-    sys_ = bt._Sys.make(geom, sh, bt.curves(models), u)
-    c = rng.normal(0.0, 3e-4, (3, n))
+    return (
+        sh,
+        bt._Sys.make(geom, sh, bt.curves(models), u),
+        rng.normal(0.0, 3e-4, (3, n)),
+        (bt._exp_t(rng.normal(0.0, 0.05, (3, n)))),
+    )
+
+
+def _central_jacobian(
+    sh: bt._Shared, sys_: bt._Sys, c: np.ndarray, R: np.ndarray, h: float
+) -> np.ndarray:
+    """(6, 6, n) central differences of the residual in (translation, left rotation)."""
+    J = np.empty((6, 6, c.shape[1]))
+    for j in range(6):
+        e = np.zeros((6, c.shape[1]))
+        e[j] = h
+        plus = bt._residual(sh, sys_, c + e[:3], bt._mm(bt._exp_t(e[3:]), R))[0]
+        minus = bt._residual(sh, sys_, c - e[:3], bt._mm(bt._exp_t(-e[3:]), R))[0]
+        J[:, j] = (plus - minus) / (2 * h)
+    return J
+
+
+def test_gate_step_is_newton_in_the_lift_off_band(
+    write_map: Callable[..., Path], rng: np.random.Generator
+) -> None:
+    """With a site inside the lift-off band, the step with the shear gate's slope solves
+    the residual's central-difference Jacobian (the structured one leaves the slope out)."""
+    n = 4
+    sh, sys_, c, R = _random_states(write_map, rng, n)
+    delta = bt._residual(sh, sys_, c, R)[1].delta
+    site = np.argmax(delta, axis=0)  # the most compressed site goes into the band
+    c[1] += delta[site, np.arange(n)] - 0.4 * sh.w
+    res, pt = bt._residual(sh, sys_, c, R)
+    assert np.all(np.abs(pt.delta[site, np.arange(n)] - 0.4 * sh.w) < 1e-3 * sh.w)
+    members, step = bt._gate_step(sh, sys_, pt, bt._jacobian(sh, sys_, pt), res)
+    assert members.tolist() == list(range(n))
+    structured = bt._newton_step(bt._jacobian(sh, sys_, pt), res)
+    J = _central_jacobian(sh, sys_, c, R, 1e-8)
+    for b in range(n):
+        newton = np.linalg.solve(J[:, :, b], -res[:, b])
+        size = np.abs(newton).max()
+        # observed 1e-7 (the differences' own error) against 7e-4 to 7e-2 without the slope
+        assert np.abs(step[:, b] - newton).max() < 1e-5 * size
+        assert np.abs(structured[:, b] - newton).max() > 1e-4 * size
+
+
+def test_jacobian_is_the_residual_derivative(
+    write_map: Callable[..., Path], rng: np.random.Generator
+) -> None:
+    """Central differences in (translation, left rotation increment) on random states with
+    every load term (keeps Newton quadratic; equality alone would not see a wrong one)."""
+    n = 6
+    sh, sys_, c, R = _random_states(write_map, rng, n)
     c[1] -= 1.5e-3
-    R = bt._exp_t(rng.normal(0.0, 0.05, (3, n)))
     res, pt = bt._residual(sh, sys_, c, R)
     J = bt._jacobian(sh, sys_, pt).full()
     # the Newton step solves the full system
     step = bt._newton_step(bt._jacobian(sh, sys_, pt), res)
     for b in range(n):
         np.testing.assert_allclose(step[:, b], np.linalg.solve(J[:, :, b], -res[:, b]), rtol=1e-9)
-    h = 1e-8
     row = np.abs(J).max(axis=(1, 2))[:, None]  # forces [N/m, N/rad], moments [N m/m, N m/rad]
+    err = np.abs(J - _central_jacobian(sh, sys_, c, R, 1e-8))
     for j in range(6):
-        e = np.zeros((6, n))
-        e[j] = h
-        plus = bt._residual(sh, sys_, c + e[:3], bt._mm(bt._exp_t(e[3:]), R))[0]
-        minus = bt._residual(sh, sys_, c - e[:3], bt._mm(bt._exp_t(-e[3:]), R))[0]
-        err = np.abs(J[:, j] - (plus - minus) / (2 * h))
-        assert np.all(err <= 1e-6 * row), (j, (err / row).max())
+        assert np.all(err[:, j] <= 1e-6 * row), (j, (err[:, j] / row).max())
 
 
 @pytest.mark.parametrize(

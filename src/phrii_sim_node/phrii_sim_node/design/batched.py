@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..core.curves import PiecewiseLinear
+from ..core.curves import PiecewiseLinear, ramp, ramp_both, ramp_slope
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.model import Model, shear_gate
 
@@ -284,21 +284,6 @@ def _log(R: FloatArray) -> FloatArray:
     return np.asarray(f[:, None] * w)
 
 
-def _ramp(u: FloatArray, w: float, slope: bool = False) -> tuple[FloatArray, FloatArray | None]:
-    """:func:`~phrii_sim_node.core.curves.ramp` (and :func:`~phrii_sim_node.core.curves.ramp_slope`
-    with ``slope``), the same functions: ``max(u, 0)`` (and ``u > 0``) except inside the
-    blend band ``|u| < w``, which is patched where it is met (rarely, on a batch)."""
-    f = np.maximum(u, 0.0)
-    s = np.greater(u, 0.0).astype(np.float64) if slope else None
-    band = np.less(np.abs(u), w)
-    if band.any():
-        sb = (u[band] + w) * (0.5 / w)
-        f[band] = w * sb * sb
-        if s is not None:
-            s[band] = sb
-    return f, s
-
-
 @dataclass(frozen=True)
 class _Shared:
     """Constants of the geometry in the solver's forms."""
@@ -350,14 +335,19 @@ def _shared(geom: Geometry) -> _Shared:
 class _Sys:
     """Per configuration (batch last), packed in one (K, B) array so that a subset is one
     gather: the normal curves, either one slope ``k`` (U, B) from zero deflection or
-    breakpoints ``x`` and slope increments ``dk`` (J, U, B); the tangential springs'
-    slopes kt (U, B) (the core's shear gate takes them off lifted sites); the loads: their
+    breakpoints ``x`` and slope increments ``dk`` (J, U, B); the tangential springs' sums
+    over sites with every spring engaged (kts (B,), ktr = sum kt r (3, B), ktrr = sum kt
+    r r^T (3, 3, B): what a member in firm contact uses) and the member's row ``member``
+    in ``kt_all`` (B0, U), the springs' slopes of the chunk it was made for, unpacked only
+    for members with a site near lift-off (the core's shear gate); the loads: their
     total force (3, B), ``g`` (3, 3, B) with ``g[k] = sum_l u_l dir_lk r_l`` (their moment is
     ``sum_k (R g[k]) x e_k``), the couples ``tau`` (E, B); the residual's scale (B,)
     (1 + the loads)."""
 
-    def __init__(self, data: FloatArray, n_sites: int, n_j: int, n_e: int) -> None:
-        self.data, self.shape = data, (n_sites, n_j, n_e)
+    def __init__(
+        self, data: FloatArray, n_sites: int, n_j: int, n_e: int, kt_all: FloatArray
+    ) -> None:
+        self.data, self.shape, self.kt_all = data, (n_sites, n_j, n_e), kt_all
         B = data.shape[1]
         o = 0
 
@@ -369,7 +359,10 @@ class _Sys:
         self.k: FloatArray | None = rows(n_sites, n_sites) if n_j == 0 else None
         self.x: FloatArray | None = rows(n_j * n_sites, n_j, n_sites) if n_j else None
         self.dk: FloatArray | None = rows(n_j * n_sites, n_j, n_sites) if n_j else None
-        self.kt = rows(n_sites, n_sites)
+        self.member = rows(1)
+        self.kts = rows(1)
+        self.ktr = rows(3, 3)
+        self.ktrr = rows(9, 3, 3)
         self.fl = rows(3, 3)
         self.g = rows(9, 3, 3)
         self.tau = rows(n_e, n_e)
@@ -379,7 +372,7 @@ class _Sys:
         return int(self.data.shape[1])
 
     def take(self, i: NDArray[np.int64] | slice) -> _Sys:
-        return _Sys(np.ascontiguousarray(self.data[:, i]), *self.shape)
+        return _Sys(np.ascontiguousarray(self.data[:, i]), *self.shape, self.kt_all)
 
     @staticmethod
     def make(geom: Geometry, sh: _Shared, cv: Curves, u: FloatArray) -> _Sys:
@@ -400,13 +393,16 @@ class _Sys:
             ]
         )
         parts += [
-            kt,
+            np.arange(len(u), dtype=float)[None],
+            kt.sum(0)[None],
+            sh.r.T @ kt,
+            _sym(sh.rr.T @ kt).reshape(9, -1),
             fl,
             g,
             geom.moment_sign[:, None] * u[:, geom.moment_input].T,
             scale[None],
         ]
-        return _Sys(np.concatenate(parts), n_u, n_j, n_e)
+        return _Sys(np.concatenate(parts), n_u, n_j, n_e, np.ascontiguousarray(cv.kt))
 
 
 @dataclass
@@ -475,24 +471,25 @@ def _residual(sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray) -> tuple[Float
     np.negative(c[1], out=v[3])
     delta = sh.r1 @ v  # r_y - r . R^T e_y - c_y, (U, B)
     if s.k is not None:  # one slope from zero deflection: no breakpoint axis
-        fn = np.maximum(delta, 0.0)
-        fn *= s.k
-        if np.abs(delta).min() < w:  # the blend band of lift-off, rarely met: patched
-            band = np.abs(delta) < w
-            sb = (delta[band] + w) * (0.5 / w)
-            fn[band] = s.k[band] * (w * sb * sb)
+        fn = s.k * ramp(delta, w)  # the core's ramp (lift-off below -w)
     else:
         assert s.x is not None and s.dk is not None
-        rp, _ = _ramp(delta[None] - s.x, w)
-        fn = np.maximum((s.dk * rp).sum(0), 0.0)  # the core's check: no tension (lift-off)
+        # the core's ramps; the core's check: no tension (lift-off)
+        fn = np.maximum((s.dk * ramp(delta[None] - s.x, w)).sum(0), 0.0)
     A = sh.r1.T @ fn  # sum fn r (3), sum fn
-    # the core's law: a lifted site's tangential spring is released (its slope in the
-    # Jacobian below is left out: it is nonzero only inside the +-w lift-off band)
-    gate, _ = shear_gate(delta, fn > 0.0, w)
-    kte = s.kt * gate
-    kt = kte.sum(0)
-    ktr = sh.r.T @ kte  # sum kt r
-    ktrr = _sym(sh.rr.T @ kte)  # sum kt r r^T
+    # the core's law: a lifted site's tangential spring is released (the gate's slope,
+    # nonzero only inside the +-w lift-off band, is :func:`_gate_step`'s). A member with
+    # every site compressed past the band has every spring engaged (gate 1): the constant
+    # sums; the gate is evaluated on the other members only
+    kt, ktr, ktrr = s.kts, s.ktr, s.ktrr
+    loose = np.flatnonzero(delta.min(0) < w)
+    if len(loose):
+        gate, _ = shear_gate(np.take(delta, loose, 1), np.take(fn, loose, 1) > 0.0, w)
+        kte = s.kt_all[s.member[loose].astype(np.int64)].T * gate
+        kt, ktr, ktrr = kt.copy(), ktr.copy(), ktrr.copy()
+        kt[loose] = kte.sum(0)
+        ktr[:, loose] = sh.r.T @ kte  # sum kt r
+        ktrr[:, :, loose] = _sym(sh.rr.T @ kte)  # sum kt r r^T
     RKr = _mv(R, ktr)
     res = np.empty((6, B))
     res[0:3:2] = s.fl[0:3:2] + ktr[0:3:2] - RKr[0:3:2] - kt * c[0:3:2]
@@ -535,14 +532,16 @@ class _Jac:
         z, a, n = np.zeros_like(self.kt), self.RKr, self.Rn
         return np.array([[z, -a[2], a[1]], [n[2], z, -n[0]], [-a[1], a[0], z]])
 
-    def full(self) -> FloatArray:
-        """(6, 6, B)"""
-        J = np.zeros((6, 6, len(self.kt)))
-        J[0, 0] = J[2, 2] = -self.kt
-        J[1, 1] = -self.kn
-        J[:3, 3:] = self.cp()
-        J[3:, :3] = self.cp().transpose(1, 0, 2)
-        J[3:, 3:] = self.pp
+    def full(self, i: NDArray[np.int64] | slice = slice(None)) -> FloatArray:
+        """(6, 6, n) for members ``i`` (all by default)."""
+        kt, kn, pp = self.kt[i], self.kn[i], self.pp[..., i]
+        J = np.zeros((6, 6, len(kt)))
+        J[0, 0] = J[2, 2] = -kt
+        J[1, 1] = -kn
+        cp = self.cp()[..., i]
+        J[:3, 3:] = cp
+        J[3:, :3] = cp.transpose(1, 0, 2)
+        J[3:, 3:] = pp
         return J
 
 
@@ -554,14 +553,10 @@ def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> _Jac:
     B = len(s)
     R0, R2 = R[0], R[2]
     if s.k is not None:
-        kn = np.where(delta > 0.0, s.k, 0.0)
-        if np.abs(delta).min() < w:
-            band = np.abs(delta) < w
-            kn[band] = s.k[band] * ((delta[band] + w) * (0.5 / w))
+        kn = s.k * ramp_slope(delta, w)
     else:
         assert s.x is not None and s.dk is not None
-        rp, sl = _ramp(delta[None] - s.x, w, True)
-        assert sl is not None
+        rp, sl = ramp_both(delta[None] - s.x, w)
         kn = (s.dk * sl).sum(0) * ((s.dk * rp).sum(0) > 0.0)
     An = sh.r1.T @ kn  # sum kn r (3), sum kn
     D = _sym(sh.rr.T @ kn)
@@ -661,6 +656,42 @@ def _newton_step(jac: _Jac, res: FloatArray) -> FloatArray:
     return step
 
 
+def _gate_step(
+    sh: _Shared, s: _Sys, pt: _Point, jac: _Jac, res: FloatArray
+) -> tuple[NDArray[np.int64], FloatArray]:
+    """The members (n,) with a site inside the lift-off band and their Newton steps
+    (6, n), where the shear gate's slope dg (the core's :func:`shear_gate`) adds to
+    the Jacobian: the site's tangential force ``f = -kt g(delta) P d`` moves with its
+    compression as ``a = -kt dg P d`` (force) and ``rho x a`` (moment), and ``delta`` with
+    the state as ``b = (0, -1, 0, rho_z, 0, -rho_x)``; one rank-one term ``a b^T`` per such
+    site on the structured Jacobian, solved in full (6 x 6) for those few members. Without
+    it Newton converges only linearly while a site sits in the band."""
+    w = sh.w
+    near = np.flatnonzero(pt.delta.min(0) < w)  # members with a site near lift-off
+    d_near = np.take(pt.delta, near, 1)
+    iu, jb = np.nonzero((np.abs(d_near) < w) & (np.take(pt.fn, near, 1) > 0.0))
+    if not len(iu):
+        return iu, np.zeros((6, 0))
+    ib = near[jb]
+    _, dg = shear_gate(pt.delta[iu, ib], pt.fn[iu, ib] > 0.0, w)
+    r = sh.r[iu].T  # (3, n)
+    rho = _mv(pt.R[:, :, ib], r)
+    d = pt.c[:, ib] + rho - r
+    a = np.zeros((6, len(iu)))
+    a[0:3:2] = -(s.kt_all[s.member[ib].astype(np.int64), iu] * dg) * d[0:3:2]
+    a[3:] = np.cross(rho, a[:3], axis=0)
+    b = np.zeros((6, len(iu)))
+    b[1], b[3], b[5] = -1.0, rho[2], -rho[0]
+    members, pos = np.unique(ib, return_inverse=True)
+    J = jac.full(members).transpose(2, 0, 1)  # (m, 6, 6)
+    np.add.at(J, pos, a.T[:, :, None] * b.T[:, None, :])
+    try:
+        steps = np.linalg.solve(J, -res[:, members].T[..., None])[..., 0].T
+        return members.astype(np.int64), np.asarray(steps, dtype=np.float64)
+    except np.linalg.LinAlgError:  # a singular member among them: none tried
+        return members[:0], np.zeros((6, 0))
+
+
 def _norm(res: FloatArray, length: float) -> FloatArray:
     return np.asarray(np.maximum(np.abs(res[:3]).max(0), np.abs(res[3:]).max(0) / length))
 
@@ -727,7 +758,10 @@ def solve(
     pending: NDArray[np.int64] | None = np.flatnonzero(~hopeless) if hopeless.any() else None
     while pending is None or len(pending):
         n = B if pending is None else len(pending)
-        budget = ROUND if pending is None else int(min(ROUND, max_iter - iterations[pending].max()))
+        left = max_iter - (0 if pending is None else int(iterations[pending].max()))
+        # once the members still iterating fit in one chunk, gathering them again gains
+        # nothing (a chunk drops its converged members itself): they run to the end
+        budget = left if n <= CHUNK else min(ROUND, left)
         for k in range(0, n, CHUNK):
             idx: slice | NDArray[np.int64] = (
                 slice(k, min(k + CHUNK, B)) if pending is None else pending[k : k + CHUNK]
@@ -792,10 +826,13 @@ ROUND = 3
 #: rotation [rad] past which a plate has tipped off the dorsum (as the live node's
 #: max_rotation_deg default: the lumped units do not describe it any more)
 MAX_TILT_RAD = math.radians(30.0)
-#: a member whose accepted Newton step stays shorter than CRAWL_STEP (of the full step)
-#: for CRAWL_ITERATIONS iterations in a row has no equilibrium in reach
-CRAWL_STEP = 1e-2
-CRAWL_ITERATIONS = 4
+#: the line search halves a Newton step at most 6 times (to 1.6 %), grouped into the calls
+#: that evaluate them together; a member whose residual falls at none of them, along the
+#: step and along the gate's, would only crawl, sliding or tipping away with no equilibrium
+#: in reach, and is stalled. On the bench's 10^5-configuration sweep every member that
+#: converged with 20 halvings and 4 crawling iterations allowed (before) converges, to the
+#: same state (1e-12), and 9 more whose equilibria the general solver confirms
+_HALVINGS = ((1,), (2, 3), (4, 5, 6))
 
 
 @dataclass
@@ -809,8 +846,56 @@ class _Chunk:
     stalled: BoolArray  # (B,) no step improves: no equilibrium reachable
 
 
+def _search(
+    sh: _Shared,
+    sub: _Sys,
+    pt: _Point,
+    nrm: FloatArray,
+    idx: NDArray[np.int64],
+    steps: FloatArray,
+) -> tuple[NDArray[np.int64], _Point, FloatArray, FloatArray]:
+    """Backtracking for members ``idx`` along ``steps`` (6, n) from ``pt``: each step
+    halved (to 2^-HALVINGS) until the residual falls below ``nrm``, several halvings
+    evaluated in one call. Returns the positions in ``idx`` that found one, with the point,
+    residual and norm at the longest such step."""
+    found = np.zeros(0, dtype=np.int64)
+    parts: list[tuple[NDArray[np.int64], _Point, FloatArray, FloatArray]] = []
+    left = np.arange(len(idx))
+    for ks in _HALVINGS:
+        if not len(left):
+            break
+        n_p = len(left)
+        col = np.tile(idx[left], len(ks))
+        al = np.repeat(0.5 ** np.asarray(ks, dtype=float), n_p)
+        st = np.tile(steps[:, left], len(ks))
+        c_t = pt.c[:, col] + al * st[:3]
+        R_t = _mm(_exp_t(al * st[3:]), pt.R[:, :, col])
+        r_t, pt_t = _residual(sh, sub.take(col), c_t, R_t)
+        n_t = _norm(r_t, sh.length)
+        ok = (n_t < nrm[col]).reshape(len(ks), n_p)
+        has = ok.any(0)
+        first = np.argmax(ok, axis=0)[has] * n_p + np.flatnonzero(has)  # longest step
+        parts.append((left[has], pt_t.take(first), r_t[:, first], n_t[first]))
+        left = left[~has]
+    if not parts:
+        return found, _Point(*(a[..., :0] for a in pt.fields())), np.zeros((6, 0)), nrm[:0]
+    found = np.concatenate([p[0] for p in parts])
+    fields = [np.concatenate(f, axis=-1) for f in zip(*(p[1].fields() for p in parts), strict=True)]
+    return (
+        found,
+        _Point(*fields),
+        np.concatenate([p[2] for p in parts], axis=1),
+        np.concatenate([p[3] for p in parts]),
+    )
+
+
 def _solve_chunk(
-    sh: _Shared, sub: _Sys, c: FloatArray, R: FloatArray, tol: float, max_iter: int
+    sh: _Shared,
+    sub: _Sys,
+    c: FloatArray,
+    R: FloatArray,
+    tol: float,
+    max_iter: int,
 ) -> _Chunk:
     """Up to ``max_iter`` Newton iterations from (c, R). The Jacobian is computed only
     where a step is taken; members leave the working set when they converge or stall."""
@@ -830,7 +915,6 @@ def _solve_chunk(
         out.c[:, act[i]], out.R[:, :, act[i]] = pt.c[:, i], pt.R[:, :, i]
 
     act = np.arange(B)
-    crawl = np.zeros(B, dtype=np.int64)
     res, pt = _residual(sh, sub, np.ascontiguousarray(c), np.ascontiguousarray(R))
     nrm = _norm(res, length)
     scale = sub.scale
@@ -855,43 +939,50 @@ def _solve_chunk(
         if it == max_iter:
             leave(np.arange(len(act)), pt)
             break
-        step = _newton_step(_jacobian(sh, sub, pt), res)
+        jac = _jacobian(sh, sub, pt)
+        gm, gstep = _gate_step(sh, sub, pt, jac, res)  # before _newton_step reduces jac.pp
+        step = _newton_step(jac, res)
         finite = np.all(np.isfinite(step), axis=0)
         step[:, ~finite] = 0.0
         # the full Newton step
         res1, pt1 = _residual(sh, sub, pt.c + step[:3], _mm(_exp_t(step[3:]), pt.R))
         n1 = _norm(res1, length)
         better = n1 < nrm
-        # backtracking for the others (residual only)
-        alpha = np.full(len(act), 0.5)
-        taken = np.ones(len(act))  # the step length each member accepted
+        # with a site in the lift-off band, the step with the gate's slope (Newton's own
+        # there, quadratic again) where its full length does better
+        if len(gm):
+            r_g, pt_g = _residual(
+                sh, sub.take(gm), pt.c[:, gm] + gstep[:3], _mm(_exp_t(gstep[3:]), pt.R[:, :, gm])
+            )
+            n_g = _norm(r_g, length)
+            ok = np.flatnonzero(np.isfinite(n_g) & (n_g < nrm[gm]) & (n_g < n1[gm]))
+            at = gm[ok]
+            pt1.put(at, pt_g.take(ok))
+            res1[:, at], n1[at] = r_g[:, ok], n_g[ok]
+            better[at] = True
+        # backtracking for the others (residual only), along the step, then along the
+        # gate's; a member whose residual falls at no halving is stalled
         pending = np.flatnonzero(~better & finite)
-        for _ in range(30):
-            if not len(pending):
-                break
-            al = alpha[pending]
-            c_t = pt.c[:, pending] + al * step[:3, pending]
-            R_t = _mm(_exp_t(al * step[3:, pending]), pt.R[:, :, pending])
-            r_t, pt_t = _residual(sh, sub.take(pending), c_t, R_t)
-            n_t = _norm(r_t, length)
-            ok = np.flatnonzero((n_t < nrm[pending]) | (al < 1e-6))
-            if len(ok):
-                pt1.put(pending[ok], pt_t.take(ok))
-                res1[:, pending[ok]], n1[pending[ok]] = r_t[:, ok], n_t[ok]
-                better[pending[ok]] = True
-                taken[pending[ok]] = al[ok]
-            pending = np.delete(pending, ok)
-            alpha[pending] *= 0.5
+        for members, steps in ((None, step), (gm, gstep)):
+            if members is not None:  # only the band members, along their own step
+                where = np.flatnonzero(np.isin(gm, pending))
+                pending, steps = gm[where], steps[:, where]
+            elif not len(pending):
+                continue
+            else:
+                steps = steps[:, pending]
+            found, pt_t, r_t, n_t = _search(sh, sub, pt, nrm, pending, steps)
+            at = pending[found]
+            pt1.put(at, pt_t)
+            res1[:, at], n1[at] = r_t, n_t
+            better[at] = True
+            pending = np.delete(pending, found)
         out.iterations[act] += 1
         moved = finite & better
         # a plate turned past MAX_TILT has tipped off its points (only a lifted point's
         # shear could hold it, and it has none): no equilibrium on the dorsum
         cos = 0.5 * (pt1.R[0, 0] + pt1.R[1, 1] + pt1.R[2, 2] - 1.0)
         moved &= cos > math.cos(MAX_TILT_RAD)
-        # and one that only crawls (tiny accepted steps, iteration after iteration) is
-        # sliding or tipping away with no equilibrium in reach
-        crawl[act] = np.where(taken < CRAWL_STEP, crawl[act] + 1, 0)
-        moved &= crawl[act] < CRAWL_ITERATIONS
         if not moved.all():  # no step improves: no equilibrium reachable from here
             i = np.flatnonzero(~moved)
             leave(i, pt)
