@@ -212,6 +212,28 @@ def _central_jacobian(
     return J
 
 
+def test_core_ramps_on_a_batch_are_their_closed_form() -> None:
+    """The core's ramps on batch-sized arrays (max(u, 0) patched in the blend) equal the
+    closed form they use on small ones, bit for bit, at the blend's edges too."""
+    from phrii_sim_node.core import curves
+
+    w = 5e-6
+    u = np.random.default_rng(3).normal(0.0, 3 * w, (15, 400))
+    u[0, :3] = [w, -w, 0.0]
+    wa = np.full(u.shape, w) * np.linspace(0.5, 2.0, u.size).reshape(u.shape)
+    assert u.size >= curves.BATCH_SIZE
+    for width in (w, wa):
+        s = np.clip((u + width) * (0.5 / width), 0.0, 1.0)
+        np.testing.assert_array_equal(curves.ramp(u, width), np.where(u > width, u, width * s * s))
+        np.testing.assert_array_equal(curves.ramp_slope(u, width), s)
+    f, g = curves.ramp_both(u, w)
+    np.testing.assert_array_equal(f, curves.ramp(u, w))
+    np.testing.assert_array_equal(g, curves.ramp_slope(u, w))
+    small = u[:2, :5]
+    assert small.size < curves.BATCH_SIZE
+    np.testing.assert_array_equal(curves.ramp(small, w), curves.ramp(u, w)[:2, :5])
+
+
 def test_gate_step_is_newton_in_the_lift_off_band(
     write_map: Callable[..., Path], rng: np.random.Generator
 ) -> None:

@@ -20,10 +20,30 @@ from .errors import ConfigError
 FloatArray = NDArray[np.float64]
 
 
+#: arrays from this size on (a batch of configurations) are evaluated as ``max(u, 0)``
+#: patched inside the blend, where few of their entries fall: the same values as the
+#: closed form (bit for bit), without its passes over every entry
+BATCH_SIZE = 4096
+
+
+def _band(u: FloatArray, w: float | FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Where ``u`` lies inside the blend ``|u| <= w`` (mask), and there the blend's slope
+    ``s = (u + w) / 2w`` (at most 1, as the closed form clips it) and its half-width."""
+    band = np.less_equal(np.abs(u), w)
+    wb = np.broadcast_to(w, band.shape)[band] if np.ndim(w) else w
+    return band, np.minimum((u[band] + wb) * (0.5 / wb), 1.0), np.asarray(wb)
+
+
 def ramp(u: FloatArray, w: float | FloatArray) -> FloatArray:
     """C1 ramp: 0 for u <= -w, (u + w)^2 / 4w inside, u for u >= w (w >= 0)."""
     if np.isscalar(w) and w == 0.0:
         return np.maximum(u, 0.0)
+    if np.size(u) >= BATCH_SIZE:
+        f = np.maximum(u, 0.0)
+        band, s, wb = _band(u, w)
+        if band.any():
+            f[band] = wb * s * s
+        return np.asarray(f)
     s = np.clip((u + w) * (0.5 / w), 0.0, 1.0)
     return np.asarray(np.where(u > w, u, w * s * s))
 
@@ -32,11 +52,19 @@ def ramp_slope(u: FloatArray, w: float | FloatArray) -> FloatArray:
     """Derivative of :func:`ramp` (0 to 1)."""
     if np.isscalar(w) and w == 0.0:
         return np.asarray((u > 0.0).astype(np.float64))
+    if np.size(u) >= BATCH_SIZE:
+        g = np.greater(u, 0.0).astype(np.float64)
+        band, s, _ = _band(u, w)
+        if band.any():
+            g[band] = s
+        return np.asarray(g)
     return np.asarray(np.clip((u + w) * (0.5 / w), 0.0, 1.0))
 
 
 def ramp_both(u: FloatArray, w: float) -> tuple[FloatArray, FloatArray]:
     """:func:`ramp` and :func:`ramp_slope` in one pass (w > 0)."""
+    if np.size(u) >= BATCH_SIZE:
+        return ramp(u, w), ramp_slope(u, w)
     s = np.clip((u + w) * (0.5 / w), 0.0, 1.0)
     return np.where(u > w, u, w * s * s), s
 

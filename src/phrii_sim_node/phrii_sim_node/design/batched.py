@@ -698,9 +698,8 @@ def _norm(res: FloatArray, length: float) -> FloatArray:
 
 #: configurations solved together (batch-last rows of this length)
 CHUNK = 8192
-#: Newton iterations per member: on the bench's 10^5-configuration sweep, 99.9% of the
-#: members with an equilibrium converge within 12 and the slowest took 35; members
-#: without one (a plate tipped off its points) would otherwise use every iteration
+#: Newton iterations per member: on the bench's 10^5-configuration sweep every member with
+#: an equilibrium converges within 16, and those without one stall within 16
 MAX_ITER = 40
 
 
@@ -715,8 +714,8 @@ def solve(
 ) -> BatchResult:
     """Equilibria of a batch: curves ``cv`` (B configurations) under inputs ``u`` (B, I).
 
-    Newton on the plate's six coordinates with a backtracking line search per member,
-    warm-started from ``guess`` where it converged (else from the plate pressed evenly
+    Newton on the plate's six coordinates (with the shear gate's slope where a site is in
+    the lift-off band) with a bounded backtracking line search per member, warm-started from ``guess`` where it converged (else from the plate pressed evenly
     by the net normal load). ``tol`` bounds the net force [N] and the net moment over the
     plate's size [N], relative to the load. Members without an equilibrium (the load tips
     the plate off its points, or pulls it away) come back with ``converged`` False and NaN
@@ -827,12 +826,13 @@ ROUND = 3
 #: max_rotation_deg default: the lumped units do not describe it any more)
 MAX_TILT_RAD = math.radians(30.0)
 #: the line search halves a Newton step at most 6 times (to 1.6 %), grouped into the calls
-#: that evaluate them together; a member whose residual falls at none of them, along the
-#: step and along the gate's, would only crawl, sliding or tipping away with no equilibrium
-#: in reach, and is stalled. On the bench's 10^5-configuration sweep every member that
-#: converged with 20 halvings and 4 crawling iterations allowed (before) converges, to the
-#: same state (1e-12), and 9 more whose equilibria the general solver confirms
-_HALVINGS = ((1,), (2, 3), (4, 5, 6))
+#: that evaluate them together; a member whose residual falls at none of them, along
+#: Newton's step and along the structured one, would only crawl, sliding or tipping away
+#: with no equilibrium in reach, and is stalled. On the bench's 10^5-configuration sweep
+#: every member that converged with 20 halvings and 4 crawling iterations allowed (and no
+#: gate slope) converges, to the same state (pressures to 6e-12), and 10 more that did not
+#: (the general solver confirms them, 9 with Newton alone and 1 with its fall-backs)
+_HALVINGS = ((1,), (2, 3, 4, 5, 6))
 
 
 @dataclass
@@ -944,34 +944,26 @@ def _solve_chunk(
         step = _newton_step(jac, res)
         finite = np.all(np.isfinite(step), axis=0)
         step[:, ~finite] = 0.0
+        # with a site in the lift-off band, Newton's own step there: the gate's slope
+        # included (quadratic again); the structured step stays the fall-back
+        ok = np.all(np.isfinite(gstep), axis=0)
+        gm, gstep = gm[ok], gstep[:, ok]
+        newton = step.copy()
+        newton[:, gm] = gstep
+        finite[gm] = True
         # the full Newton step
-        res1, pt1 = _residual(sh, sub, pt.c + step[:3], _mm(_exp_t(step[3:]), pt.R))
+        res1, pt1 = _residual(sh, sub, pt.c + newton[:3], _mm(_exp_t(newton[3:]), pt.R))
         n1 = _norm(res1, length)
         better = n1 < nrm
-        # with a site in the lift-off band, the step with the gate's slope (Newton's own
-        # there, quadratic again) where its full length does better
-        if len(gm):
-            r_g, pt_g = _residual(
-                sh, sub.take(gm), pt.c[:, gm] + gstep[:3], _mm(_exp_t(gstep[3:]), pt.R[:, :, gm])
-            )
-            n_g = _norm(r_g, length)
-            ok = np.flatnonzero(np.isfinite(n_g) & (n_g < nrm[gm]) & (n_g < n1[gm]))
-            at = gm[ok]
-            pt1.put(at, pt_g.take(ok))
-            res1[:, at], n1[at] = r_g[:, ok], n_g[ok]
-            better[at] = True
-        # backtracking for the others (residual only), along the step, then along the
-        # gate's; a member whose residual falls at no halving is stalled
+        # backtracking for the others (residual only), then for band members along the
+        # structured step; a member whose residual falls at no halving is stalled
         pending = np.flatnonzero(~better & finite)
-        for members, steps in ((None, step), (gm, gstep)):
-            if members is not None:  # only the band members, along their own step
-                where = np.flatnonzero(np.isin(gm, pending))
-                pending, steps = gm[where], steps[:, where]
-            elif not len(pending):
+        for steps, only in ((newton, None), (step, gm)):
+            if only is not None:
+                pending = pending[np.isin(pending, only)]
+            if not len(pending):
                 continue
-            else:
-                steps = steps[:, pending]
-            found, pt_t, r_t, n_t = _search(sh, sub, pt, nrm, pending, steps)
+            found, pt_t, r_t, n_t = _search(sh, sub, pt, nrm, pending, steps[:, pending])
             at = pending[found]
             pt1.put(at, pt_t)
             res1[:, at], n1[at] = r_t, n_t
