@@ -754,10 +754,14 @@ def shear_gate(delta: FloatArray, on: NDArray[np.bool_], w: float) -> tuple[Floa
 
 
 def normal_curve(
-    x: FloatArray, xs: FloatArray, dks: FloatArray, w: float
+    x: FloatArray, xs: FloatArray, dks: FloatArray, w: float, axis: int = -1
 ) -> tuple[FloatArray, FloatArray]:
-    r, s = ramp_both(x[:, None] - xs, w)
-    return (dks * r).sum(axis=1), (dks * s).sum(axis=1)
+    """The normal force-deflection curves, sum_j dk_j ramp(x - x_j) [N], and their slopes
+    [N/m], at compressions ``x`` [m]: breakpoints ``xs`` [m] and slope increments ``dks``
+    [N/m] along ``axis`` (the sites' (U, J) here; a batch's (J, U, B) with ``axis=0``),
+    ``x`` shaped as they are without it."""
+    r, s = ramp_both(np.expand_dims(x, axis) - xs, w)
+    return (dks * r).sum(axis=axis), (dks * s).sum(axis=axis)
 
 
 def odd_curve(

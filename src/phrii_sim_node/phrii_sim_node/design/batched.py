@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..core.curves import PiecewiseLinear, ramp, ramp_both, ramp_slope
+from ..core.curves import PiecewiseLinear, ramp, ramp_slope
 from ..core.errors import ConfigError, InputError, SolverError
-from ..core.model import Model, shear_gate
+from ..core.model import Model, normal_curve, shear_gate
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -474,8 +474,8 @@ def _residual(sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray) -> tuple[Float
         fn = s.k * ramp(delta, w)  # the core's ramp (lift-off below -w)
     else:
         assert s.x is not None and s.dk is not None
-        # the core's ramps; the core's check: no tension (lift-off)
-        fn = np.maximum((s.dk * ramp(delta[None] - s.x, w)).sum(0), 0.0)
+        # the core's curves; the core's check: no tension (lift-off)
+        fn = np.maximum(normal_curve(delta, s.x, s.dk, w, axis=0)[0], 0.0)
     A = sh.r1.T @ fn  # sum fn r (3), sum fn
     # the core's law: a lifted site's tangential spring is released (the gate's slope,
     # nonzero only inside the +-w lift-off band, is :func:`_gate_step`'s). A member with
@@ -528,8 +528,8 @@ class _Jac:
     Rn: FloatArray
     pp: FloatArray
 
-    def cp(self) -> FloatArray:
-        z, a, n = np.zeros_like(self.kt), self.RKr, self.Rn
+    def cp(self, i: NDArray[np.int64] | slice = slice(None)) -> FloatArray:
+        z, a, n = np.zeros_like(self.kt[i]), self.RKr[:, i], self.Rn[:, i]
         return np.array([[z, -a[2], a[1]], [n[2], z, -n[0]], [-a[1], a[0], z]])
 
     def full(self, i: NDArray[np.int64] | slice = slice(None)) -> FloatArray:
@@ -538,7 +538,7 @@ class _Jac:
         J = np.zeros((6, 6, len(kt)))
         J[0, 0] = J[2, 2] = -kt
         J[1, 1] = -kn
-        cp = self.cp()[..., i]
+        cp = self.cp(i)
         J[:3, 3:] = cp
         J[3:, :3] = cp.transpose(1, 0, 2)
         J[3:, 3:] = pp
@@ -556,8 +556,8 @@ def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> _Jac:
         kn = s.k * ramp_slope(delta, w)
     else:
         assert s.x is not None and s.dk is not None
-        rp, sl = ramp_both(delta[None] - s.x, w)
-        kn = (s.dk * sl).sum(0) * ((s.dk * rp).sum(0) > 0.0)
+        f_el, k_el = normal_curve(delta, s.x, s.dk, w, axis=0)
+        kn = k_el * (f_el > 0.0)
     An = sh.r1.T @ kn  # sum kn r (3), sum kn
     D = _sym(sh.rr.T @ kn)
     D -= pt.ktrr  # sum (kn - kt) r r^T
@@ -715,11 +715,12 @@ def solve(
     """Equilibria of a batch: curves ``cv`` (B configurations) under inputs ``u`` (B, I).
 
     Newton on the plate's six coordinates (with the shear gate's slope where a site is in
-    the lift-off band) with a bounded backtracking line search per member, warm-started from ``guess`` where it converged (else from the plate pressed evenly
-    by the net normal load). ``tol`` bounds the net force [N] and the net moment over the
-    plate's size [N], relative to the load. Members without an equilibrium (the load tips
-    the plate off its points, or pulls it away) come back with ``converged`` False and NaN
-    fields; with ``strict`` a :class:`SolverError` says which.
+    the lift-off band) with a bounded backtracking line search per member, warm-started
+    from ``guess`` where it converged (else from the plate pressed evenly by the net normal
+    load). ``tol`` bounds the net force [N] and the net moment over the plate's size [N],
+    relative to the load. Members without an equilibrium (the load tips the plate off its
+    points, or pulls it away) come back with ``converged`` False and NaN fields; with
+    ``strict`` a :class:`SolverError` says which.
     """
     u = np.asarray(u, dtype=float)
     B = len(cv)
