@@ -116,29 +116,37 @@ def bench_uncertainty(n: int) -> int:
     plain, with_unc = Estimator(m), Estimator(m)
     for e in (plain, with_unc):
         e.step(0.0, m.inputs({**pre, 'mcp_torque': 0.3}))
-    t_plain, t_unc, refreshes = [], [], 0
+    # wall time per input, and the thread's CPU time (on a shared machine the wall clock
+    # also counts time the process waited for a core; the CPU time does not)
+    t_plain, t_unc, c_plain, c_unc, t_refresh = [], [], [], [], []
     for i in range(1, n):
         u = m.inputs({**pre, 'mcp_torque': 0.3 + 0.05 * np.sin(2 * np.pi * i / 1000.0)})
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         plain.step(i * 1e-3, u)
         t_plain.append(time.perf_counter() - t0)
+        c_plain.append(time.thread_time() - c0)
         before = prop.sensitivity
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         st = with_unc.step(i * 1e-3, u)
         prop.update(st.equilibrium, st.estimate, 1e-3)
         t_unc.append(time.perf_counter() - t0)
-        refreshes += prop.sensitivity is not before
-    a, b = np.array(t_plain), np.array(t_unc)
+        c_unc.append(time.thread_time() - c0)
+        if prop.sensitivity is not before:
+            t_refresh.append(c_unc[-1] - c_plain[-1])
     print(f'phrii uncertainty benchmark ({m.backend.value} backend, sources {list(srcs.names)})')
-    for name, t in (('estimator step', a), ('step + uncertainty', b)):
+    for clock, a, b in (('wall', t_plain, t_unc), ('cpu', c_plain, c_unc)):
+        ta, tb = np.array(a), np.array(b)
+        for name, t in (('estimator step', ta), ('step + uncertainty', tb)):
+            print(
+                f'  {clock} {name}: median {np.median(t) * 1e6:.1f} us, mean '
+                f'{t.mean() * 1e6:.1f} us, p99 {np.percentile(t, 99) * 1e6:.1f} us'
+            )
         print(
-            f'  {name}: median {np.median(t) * 1e6:.1f} us, mean {t.mean() * 1e6:.1f} us, '
-            f'p99 {np.percentile(t, 99) * 1e6:.1f} us'
+            f'  {clock} ratio median {np.median(tb) / np.median(ta):.3f}, mean '
+            f'{tb.mean() / ta.mean():.3f} (target <= 1.25)'
         )
-    print(
-        f'  ratio median {np.median(b) / np.median(a):.3f}, mean {b.mean() / a.mean():.3f} '
-        f'(target <= 1.25); {refreshes} refreshes in {n - 1} inputs'
-    )
+    extra = f', ~{np.median(t_refresh) * 1e6:.0f} us CPU each (median)' if t_refresh else ''
+    print(f'  {len(t_refresh)} refreshes in {n - 1} inputs{extra}')
     return 0
 
 

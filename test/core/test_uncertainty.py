@@ -234,13 +234,16 @@ def test_flag_raised_where_first_order_fails(
     assert not within(sd, cov).all(), (cov * 100).round(1)
 
 
-@pytest.mark.xfail(strict=True, reason='known miss: phalanx x translation 91% at 0.6 N m')
+@pytest.mark.xfail(
+    strict=True, reason='known miss: phalanx x 91% at 0.6 N m, a tangential breakpoint 1.2 sd away'
+)
 def test_known_miss_at_0_6_nm(
     calibrated: tuple[Model, un.Sources], monte_carlo: MonteCarlo
 ) -> None:
-    """At 0.6 N m no site is near a transition, yet the phalanx plate's x translation,
-    whose first-order sensitivity is small there, is covered ~91% (second order
-    dominates); documented in docs/uncertainty.md, not flagged."""
+    """At 0.6 N m no site is near a contact or slip transition, yet the phalanx plate's x
+    translation is covered ~91%: pp_near's tangential displacement is ~1.2 sd past a
+    breakpoint of its curve, on whose near side that output is 3.5x as sensitive;
+    documented in docs/uncertainty.md, not flagged."""
     unc, sd, cov = coverage(calibrated, monte_carlo, 0.6)
     assert unc.trusted
     assert within(sd, cov).all(), (cov * 100).round(1)

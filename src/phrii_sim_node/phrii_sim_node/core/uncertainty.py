@@ -28,8 +28,9 @@ per input; sensitivities are refreshed only when the operating point moves by mo
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 
 import numpy as np
@@ -39,7 +40,7 @@ from .calibration import dorsal_tissue_modulus, overrides_from_map
 from .errors import ConfigError, InputError
 from .model import Forces, Model, Prepared, compile_model, contact_states
 from .network import Network
-from .outputs import Estimate, estimate
+from .outputs import Estimate, _attachments, _attachments_2d
 from .solvers import Equilibrium, constraints, forces, kkt_matrix, prepare, relax_factor
 
 FloatArray = NDArray[np.float64]
@@ -257,7 +258,8 @@ class Sensitivity:
     """Output sensitivities at one operating point, per sigma of each source.
 
     ``G`` rows: translation (A*3) [m], rotation (A*3) [rad], normal force (U) [N],
-    compression (U) [m], friction margin ``mu fn - |f_trial|`` (U) [N]; columns: sources.
+    compression (U) [m], friction margin ``mu fn - |f_trial|`` (U) [N], tangential
+    displacement less slip (U * (d - 1), site-major) [m]; columns: sources.
     """
 
     G: FloatArray  # (n_y, n_src), output units per sigma
@@ -275,6 +277,7 @@ class Sensitivity:
             'normal_force': (2 * a3, 2 * a3 + u),
             'compression': (2 * a3 + u, 2 * a3 + 2 * u),
             'friction_margin': (2 * a3 + 2 * u, 2 * a3 + 3 * u),
+            'tangential': (2 * a3 + 3 * u, len(self.G)),
         }
         lo, hi = edges[what]
         return self.G[lo:hi]
@@ -303,9 +306,12 @@ def _same_compiled(a: Model, b: Model) -> bool:
 class Propagator:
     """First-order uncertainty of a model's estimates under ``sources``.
 
-    Build once per model; call :meth:`update` per input. ``refresh_m`` [m]: the operating
-    point's largest coordinate change that reuses the cached sensitivities; ``flag_sigmas``:
-    how many sigma from a transition a site is flagged.
+    Build once per model; call :meth:`update` per input. The cached sensitivities are
+    refreshed when a site's contact state changes, when a site's compression or
+    tangential displacement crosses a breakpoint of its piecewise-linear curve (the
+    stiffness, and with it every sensitivity, changes there by up to several times), or
+    when one of them moved more than ``refresh_m`` [m] since the refresh (geometry, the
+    smoothing bands). ``flag_sigmas``: how many sigma from a transition a site is flagged.
     """
 
     def __init__(
@@ -313,7 +319,7 @@ class Propagator:
         model: Model,
         sources: Sources,
         *,
-        refresh_m: float = 5e-5,
+        refresh_m: float = 2e-4,
         flag_sigmas: float = 3.0,
     ) -> None:
         if not (refresh_m >= 0.0 and flag_sigmas > 0.0):
@@ -333,8 +339,8 @@ class Propagator:
                 f'{base}: compile it with them (e.g. the map calibration)'
             )
             raise ConfigError(msg)
-        # per source: the models at z = -h and +h (None: the nominal model, inputs move)
-        self._models: list[tuple[Model, Model] | None] = []
+        # per source: the model at z = +h (None: the nominal model, an input moves)
+        self._models: list[Model | None] = []
         self._steps: list[float] = []
         for s in sources.sources:
             h = FD_FRACTION * s.sigma
@@ -345,27 +351,37 @@ class Propagator:
             if s.input is not None:
                 model.input_index(s.input)
                 self._models.append(None)
-                continue
-            pair = []
-            for z in (-h, h):
-                if s.overrides is not None:
-                    ov = dict(base)
-                    for k, v in s.overrides(z).items():
-                        ov[k] = ov.get(k, 1.0) * v
-                    pair.append(compile_model(net, ov, backend))
-                elif s.effect is not None:
-                    pair.append(compile_model(_effect_at(net, s, z), base, backend))
-                else:
-                    msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
-                    raise ConfigError(msg)
-            self._models.append((pair[0], pair[1]))
+            elif s.overrides is not None:
+                ov = dict(base)
+                for k, v in s.overrides(h).items():
+                    ov[k] = ov.get(k, 1.0) * v
+                self._models.append(compile_model(net, ov, backend))
+            elif s.effect is not None:
+                self._models.append(compile_model(_effect_at(net, s, h), base, backend))
+            else:
+                msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
+                raise ConfigError(msg)
         self._sens: Sensitivity | None = None
         self._std: Uncertainty | None = None
-        self._sd_delta: list[float] = [0.0] * model.n_sites
-        self._sd_margin: list[float] = [0.0] * model.n_sites
-        self._g_pressure = np.zeros((model.n_sites, len(sources.sources)))
+        self._last: Uncertainty | None = None  # the last result (returned again if equal)
+        self._last_key: tuple[object, ...] = ()
+        n = model.n_sites
+        self._sd_delta: list[float] = [0.0] * n
+        self._sd_margin: list[float] = [0.0] * n
+        self._p_sd: list[float] = [0.0] * n  # pressure std per site [Pa]
+        self._p_cov: list[list[float]] = [[0.0] * n for _ in range(n)]  # [Pa^2]
+        self._p_gap_sd: list[list[float]] = [[0.0] * n for _ in range(n)]  # std of p_i - p_j
         self._mu: list[float] = model.mu.tolist()
+        finite = np.isfinite(model.mu)
+        self._mu0 = np.where(finite, model.mu, 0.0)  # friction margin: 0 rows where no limit
+        self._finite = finite.astype(float)
         self._tol = model.smoothing
+        # the curves' breakpoints past the contact onset (padding columns dropped): the
+        # normal curve on the compression, the odd tangential curve on |displacement|
+        self._nx = [[float(x) for x in row[1:] if x < 1e8] for row in model.nx]
+        self._tx = [[float(x) for x in row[1:] if x < 1e8] for row in model.tx]
+        self._at: tuple[float, ...] = ()  # site coordinates at the refresh [m]
+        self._segments: tuple[int, ...] = ()
 
     @property
     def sensitivity(self) -> Sensitivity | None:
@@ -375,139 +391,177 @@ class Propagator:
     def update(self, eq: Equilibrium, est: Estimate, dt: float | None = None) -> Uncertainty:
         """The uncertainty of ``est``, the outputs of ``eq`` (a steady state; ``dt`` [s] the
         quasi-static step it was solved with, None: relaxed). Refreshes the sensitivities
-        when the operating point moved or the contact states changed."""
-        sens = self._sens
+        when the contact states, the curves' segments or the operating point changed."""
+        f = eq.forces
+        delta, fn = f.delta.tolist(), f.fn.tolist()
+        kd = self.model.dim - 1
+        # a lifted site's tangential spring carries nothing (and its slip is reset)
+        tang = [t if fn[i // kd] > 0.0 else 0.0 for i, t in enumerate(f.ut.ravel().tolist())]
+        at = (*delta, *tang)
         state = tuple(est.state.tolist())
+        segments = (
+            *(bisect_right(xs, d) for xs, d in zip(self._nx, delta, strict=True)),
+            *(bisect_right(self._tx[i // kd], abs(t)) for i, t in enumerate(tang)),
+        )
+        sens = self._sens
+        lim = self.refresh_m
         if (
             sens is None
             or sens.state != state
-            or float(np.abs(eq.q - sens.q).max(initial=0.0)) > self.refresh_m
+            or segments != self._segments
+            or any(abs(a - b) > lim for a, b in zip(at, self._at, strict=True))
         ):
-            sens = replace(self.sensitivities(eq, dt), state=state)
-            self._sens = sens
-            self._std = self._stds(sens)
-            self._sd_delta = sens.std('compression').tolist()
-            self._sd_margin = sens.std('friction_margin').tolist()
-            g = sens.rows('normal_force') / self.model.site_area[:, None]
-            self._g_pressure = g
+            self._refresh(self.sensitivities(eq, dt, state))
+            self._at, self._segments = at, segments
         std = self._std
         assert std is not None
-        sites, peak, top = self._flags(eq.forces, est)
-        return Uncertainty(
+        sites, peak, peak_std = self._flags(f, delta, fn, est)
+        key = (sites, peak, peak_std)
+        last = self._last
+        if (
+            last is not None
+            and last.translation_std is std.translation_std
+            and key == self._last_key
+        ):
+            return last  # nothing changed since the last input: the same (frozen) result
+        out = Uncertainty(
             std.translation_std,
             std.rotation_std,
             std.normal_force_std,
             std.pressure_std,
-            float(std.pressure_std[top]) if self.model.n_sites else 0.0,
-            sites,
+            peak_std,
+            np.array(sites, dtype=np.int64),
             peak,
             std.sources,
         )
+        self._last, self._last_key = out, key
+        return out
+
+    def _refresh(self, sens: Sensitivity) -> None:
+        """Keep ``sens`` and what the per-input flags read from it (Python floats)."""
+        model = self.model
+        self._sens = sens
+        sd = np.sqrt((sens.G**2).sum(axis=1))
+        a3, u = 3 * sens.n_att, sens.n_sites
+        fn_std = sd[2 * a3 : 2 * a3 + u]
+        self._std = Uncertainty(
+            sd[:a3].reshape(-1, 3),
+            sd[a3 : 2 * a3].reshape(-1, 3),
+            fn_std,
+            fn_std / model.site_area,
+            0.0,
+            np.zeros(u, dtype=np.int64),
+            False,
+            self.sources.names,
+        )
+        self._sd_delta = sd[2 * a3 + u : 2 * a3 + 2 * u].tolist()
+        self._sd_margin = sd[2 * a3 + 2 * u : 2 * a3 + 3 * u].tolist()
+        g = sens.G[2 * a3 : 2 * a3 + u] / model.site_area[:, None]
+        cov = g @ g.T
+        var = np.diag(cov)
+        self._p_sd = np.sqrt(var).tolist()
+        self._p_cov = cov.tolist()
+        self._p_gap_sd = np.sqrt(np.maximum(var[:, None] + var[None, :] - 2.0 * cov, 0.0)).tolist()
 
     # -- the refresh
 
-    def sensitivities(self, eq: Equilibrium, dt: float | None = None) -> Sensitivity:
-        """Sensitivities at ``eq`` (the full first-order computation)."""
+    def sensitivities(
+        self, eq: Equilibrium, dt: float | None = None, state: tuple[int, ...] | None = None
+    ) -> Sensitivity:
+        """Sensitivities at ``eq`` (the full first-order computation); ``state``: the
+        contact states there if known (else computed).
+
+        One force evaluation of the nominal model at ``eq`` (its ``K`` builds the KKT
+        matrix), then per source one at ``(z = h, q)`` (a column of ``dr/dz``) and, after
+        one KKT solve for all columns, one at ``(z = h, q + h dq/dz)`` (the column of the
+        total ``dy/dz``): ``1 + 2 n_src`` evaluations, no re-solve. Forward differences:
+        every output is smooth in ``z`` over ``h = 1e-3 sigma`` away from the transitions
+        that the flags mark, and a forward step costs half a central one.
+        """
         model = self.model
         prep = eq.prep if eq.prep is not None else prepare(model, eq.u)
         hist, factor = eq.history, relax_factor(model, dt)
-        f0 = forces(model, prep, eq.q, None, hist.slip, hist.relax, factor, 'clip', True)
+        slip, relax = hist.slip, hist.relax
+        f0 = forces(model, prep, eq.q, None, slip, relax, factor, 'clip', True)
         assert f0.K is not None
-        N, m = model.n_dof, len(model.con_len)
+        N = model.n_dof
         _, J = constraints(model, eq.q)
         A = kkt_matrix(model, f0.K, J, eq.lam)
         n_src = len(self.sources.sources)
-        dr = np.zeros((N + m, n_src))
-        preps: list[tuple[tuple[Model, Prepared], tuple[Model, Prepared]]] = []
+        dr = np.zeros((N + len(eq.lam), n_src))
+        preps: list[tuple[Model, Prepared]] = []
         for j, s in enumerate(self.sources.sources):
-            h = self._steps[j]
-            pair = []
-            for k, z in enumerate((-h, h)):
-                mz, pz = self._perturbed(j, s, z, eq.u)
-                fz = forces(mz, pz, eq.q, None, hist.slip, hist.relax, factor, 'clip', False)
-                dr[:N, j] += (1.0 if k else -1.0) * fz.f / (2.0 * h)
-                pair.append((mz, pz))
-            preps.append((pair[0], pair[1]))
+            mz, pz = self._perturbed(j, s, self._steps[j], eq.u)
+            fz = forces(mz, pz, eq.q, None, slip, relax, factor, 'clip', False)
+            dr[:N, j] = (fz.f - f0.f) / self._steps[j]
+            preps.append((mz, pz))
         try:
             dx = np.linalg.solve(A, -dr)
         except np.linalg.LinAlgError as err:
             msg = f'uncertainty: singular KKT matrix at the operating point ({err})'
             raise InputError(msg) from err
-        rows = []
-        for j in range(n_src):
+        y0 = _outputs(model, prep, eq.q, f0, self._mu0, self._finite)
+        G = np.zeros((len(y0), n_src))
+        for j, (mz, pz) in enumerate(preps):
             h = self._steps[j]
-            ys = []
-            for k, sign in enumerate((-1.0, 1.0)):
-                mz, pz = preps[j][k]
-                qz = eq.q + sign * h * dx[:N, j]
-                fz = forces(mz, pz, qz, None, hist.slip, hist.relax, factor, 'clip', False)
-                ys.append(_outputs(mz, pz, qz, eq, fz))
-            rows.append((ys[1] - ys[0]) / (2.0 * h) * self.sources.sources[j].sigma)
-        G = np.array(rows).T if rows else np.zeros((_n_outputs(model), 0))
+            qz = eq.q + h * dx[:N, j]
+            fz = forces(mz, pz, qz, None, slip, relax, factor, 'clip', False)
+            G[:, j] = (_outputs(mz, pz, qz, fz, self._mu0, self._finite) - y0) * (
+                self.sources.sources[j].sigma / h
+            )
         return Sensitivity(
             G,
             eq.q.copy(),
-            tuple(contact_states(model, f0).tolist()),
+            tuple(contact_states(model, f0).tolist()) if state is None else state,
             len(model.attachment_names),
             model.n_sites,
         )
 
     def _perturbed(self, j: int, s: Source, z: float, u: FloatArray) -> tuple[Model, Prepared]:
-        pair = self._models[j]
-        if pair is None:
+        mz = self._models[j]
+        if mz is None:
             assert s.input is not None
             uz = u.copy()
             uz[self.model.input_index(s.input)] += z
             return self.model, prepare(self.model, uz)
-        mz = pair[1] if z > 0.0 else pair[0]
         return mz, prepare(mz, u)
 
-    def _stds(self, sens: Sensitivity) -> Uncertainty:
-        model = self.model
-        A = len(model.attachment_names)
-        fn_std = sens.std('normal_force')
-        p_std = fn_std / model.site_area
-        return Uncertainty(
-            sens.std('translation').reshape(A, 3),
-            sens.std('rotation').reshape(A, 3),
-            fn_std,
-            p_std,
-            0.0,
-            np.zeros(model.n_sites, dtype=np.int64),
-            False,
-            self.sources.names,
-        )
-
-    def _flags(self, f: Forces, est: Estimate) -> tuple[NDArray[np.int64], bool, int]:
+    def _flags(
+        self, f: Forces, delta: list[float], fn: list[float], est: Estimate
+    ) -> tuple[tuple[int, ...], bool, float]:
         """Per-site first-order validity at the current estimate, whether the peak pressure
-        may switch site, and the site holding it (per input: Python floats, U is small)."""
+        may switch site, and the peak's std [Pa] (per input: Python floats, U is small)."""
         k = self.flag_sigmas
-        sites = [0] * self.model.n_sites
-        trial = np.sqrt((f.f_trial**2).sum(axis=1)).tolist() if f.f_trial.shape[1] > 1 else None
+        n = self.model.n_sites
+        sites = [0] * n
+        trial = (
+            np.abs(f.f_trial[:, 0]) if f.f_trial.shape[1] == 1 else np.sqrt((f.f_trial**2).sum(1))
+        )
         rows = zip(
-            f.delta.tolist(),
-            f.fn.tolist(),
-            trial if trial is not None else np.abs(f.f_trial[:, 0]).tolist(),
+            delta,
+            fn,
+            trial.tolist(),
             self._mu,
             self._sd_delta,
             self._sd_margin,
             strict=True,
         )
-        for i, (d, fn, tr, mu, sd_d, sd_m) in enumerate(rows):
+        for i, (d, fi, tr, mu, sd_d, sd_m) in enumerate(rows):
             # within the smoothing band of the onset the contact law itself is curved
             if abs(d) < k * sd_d + self._tol:
                 sites[i] = int(FirstOrder.CONTACT_TRANSITION)
-            elif fn > 0.0 and math.isfinite(mu) and abs(mu * fn - tr) < k * sd_m:
+            elif fi > 0.0 and math.isfinite(mu) and abs(mu * fi - tr) < k * sd_m:
                 sites[i] = int(FirstOrder.SLIP_TRANSITION)
+        if n == 0:
+            return tuple(sites), False, 0.0
         pressure = est.pressure.tolist()
-        peak, top = False, 0
-        if len(pressure) >= 2:
-            order = sorted(range(len(pressure)), key=pressure.__getitem__)
-            top, second = order[-1], order[-2]
-            diff = self._g_pressure[top] - self._g_pressure[second]
-            gap = pressure[top] - pressure[second]
-            peak = gap < k * math.sqrt(float(diff @ diff))
-        return np.array(sites, dtype=np.int64), peak, top
+        top = max(range(n), key=pressure.__getitem__)
+        p_top, gap_sd = pressure[top], self._p_gap_sd[top]
+        # sites that may hold the peak under the spread: the max switches between them
+        ties = [i for i in range(n) if i != top and p_top - pressure[i] < k * gap_sd[i]]
+        if not ties:
+            return tuple(sites), False, self._p_sd[top]
+        return tuple(sites), True, max_std([top, *ties], pressure, self._p_cov)
 
 
 def _effect_at(net: Network, s: Source, z: float) -> Network:
@@ -519,30 +573,43 @@ def _effect_at(net: Network, s: Source, z: float) -> Network:
     return net.with_effect(name, enabled=True, **params)
 
 
-def _with(eq: Equilibrium, prep: Prepared, f: Forces, q: FloatArray | None = None) -> Equilibrium:
-    return Equilibrium(eq.q if q is None else q, eq.lam, eq.history, f, 0, 0.0, prep.u, None, prep)
+def _outputs(
+    model: Model, prep: Prepared, q: FloatArray, f: Forces, mu0: FloatArray, finite: FloatArray
+) -> FloatArray:
+    """The rows of :class:`Sensitivity` at ``q`` with forces ``f`` (the attachment poses as
+    ``outputs.estimate`` computes them)."""
+    if model.dim == 2:
+        trans, rot = _attachments_2d(model, q, prep)
+    else:
+        trans, rot = _attachments(model, q.reshape(-1, model.dim), prep)
+    trial = np.abs(f.f_trial[:, 0]) if f.f_trial.shape[1] == 1 else np.sqrt((f.f_trial**2).sum(1))
+    # mu fn - |f_trial| [N] (0 rows where a site has no friction limit)
+    margin = (mu0 * f.fn - trial) * finite
+    return np.concatenate([trans.ravel(), rot.ravel(), f.fn, f.delta, margin, f.ut.ravel()])
 
 
-def _friction_margin(model: Model, f: Forces) -> FloatArray:
-    """mu fn - |f_trial| per site [N] (inf without a friction limit)."""
-    trial = np.sqrt((f.f_trial**2).sum(axis=1))
-    finite = np.isfinite(model.mu)
-    return np.where(finite, np.where(finite, model.mu, 0.0) * f.fn - trial, np.inf)
-
-
-def _n_outputs(model: Model) -> int:
-    return 6 * len(model.attachment_names) + 3 * model.n_sites
-
-
-def _outputs(model: Model, prep: Prepared, q: FloatArray, eq: Equilibrium, f: Forces) -> FloatArray:
-    est = estimate(model, _with(eq, prep, f, q))
-    margin = _friction_margin(model, f)
-    return np.concatenate(
-        [
-            est.translation.ravel(),
-            est.rotation.ravel(),
-            est.normal_force,
-            f.delta,
-            np.where(np.isfinite(margin), margin, 0.0),
-        ]
-    )
+def max_std(ids: list[int], mean: list[float], cov: list[list[float]]) -> float:
+    """Std of ``max_i x_i`` over ``ids`` for jointly normal ``x`` (``mean``, ``cov``; any
+    unit), by Clark's approximation (Clark 1961, Operations Research 9(2): the max of two
+    correlated normals has exact first two moments; the max of more is taken pairwise,
+    each intermediate max treated as normal). Where one ``x_i`` clearly exceeds the
+    others this is its own std; for tied values it is narrower than either."""
+    i0 = ids[0]
+    m, v = mean[i0], cov[i0][i0]
+    c = [cov[i0][j] for j in ids]  # cov(max so far, x_j)
+    for k in range(1, len(ids)):
+        j = ids[k]
+        mj, vj, cj = mean[j], cov[j][j], c[k]
+        a2 = v + vj - 2.0 * cj
+        if a2 <= 1e-300:  # identical variables: the max is either
+            continue
+        a = math.sqrt(a2)
+        al = (m - mj) / a
+        phi = math.exp(-0.5 * al * al) / math.sqrt(2.0 * math.pi)
+        big = 0.5 * math.erfc(-al / math.sqrt(2.0))  # Phi(al)
+        small = 1.0 - big
+        m1 = m * big + mj * small + a * phi
+        m2 = (m * m + v) * big + (mj * mj + vj) * small + (m + mj) * a * phi
+        c = [cl * big + cov[j][ids[n]] * small for n, cl in enumerate(c)]
+        m, v = m1, max(m2 - m1 * m1, 0.0)
+    return math.sqrt(v)
