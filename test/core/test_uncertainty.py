@@ -122,7 +122,12 @@ def test_first_order_matches_differences_of_real_solves(net: Network, backend: s
     assert flags[1] == int(un.FirstOrder.SLIP_TRANSITION)  # mc_near, at its bound
     u = model.inputs({**PRE, 'mcp_torque': -0.3})
     eq = solve_steady(model, u)
-    assert prop.update(eq, estimate(model, eq)).trusted
+    # no contact or slip transition near (a breakpoint 1-2 sd away, CURVE_KINK, leaves the
+    # derivatives over +-0.01 sigma smooth)
+    near = prop.update(eq, estimate(model, eq)).site_first_order
+    assert not np.isin(
+        near, [un.FirstOrder.CONTACT_TRANSITION, un.FirstOrder.SLIP_TRANSITION]
+    ).any()
     sens = prop.sensitivities(eq)
     for j, s in enumerate(srcs.sources):
         ys = []
@@ -234,19 +239,34 @@ def test_flag_raised_where_first_order_fails(
     assert not within(sd, cov).all(), (cov * 100).round(1)
 
 
-@pytest.mark.xfail(
-    strict=True, reason='known miss: phalanx x 91% at 0.6 N m, a tangential breakpoint 1.2 sd away'
-)
-def test_known_miss_at_0_6_nm(
+def test_breakpoint_near_enough_to_widen_a_std_is_flagged_at_0_6_nm(
     calibrated: tuple[Model, un.Sources], monte_carlo: MonteCarlo
 ) -> None:
     """At 0.6 N m no site is near a contact or slip transition, yet the phalanx plate's x
     translation is covered ~91%: pp_near's tangential displacement is ~1.2 sd past a
-    breakpoint of its curve, on whose near side that output is 3.5x as sensitive;
-    documented in docs/uncertainty.md, not flagged."""
+    breakpoint of its curve, on whose near side that output is 3.5x as sensitive. The
+    breakpoint check flags it (CURVE_KINK), and the flag is needed: the band misses."""
     unc, sd, cov = coverage(calibrated, monte_carlo, 0.6)
-    assert unc.trusted
-    assert within(sd, cov).all(), (cov * 100).round(1)
+    model, _ = calibrated
+    kinked = [model.site_names[i] for i in np.flatnonzero(unc.site_first_order == 3)]
+    assert 'pp_near' in kinked, unc.site_first_order
+    assert not unc.trusted
+    assert (unc.site_first_order != int(un.FirstOrder.CONTACT_TRANSITION)).all()
+    assert not within(sd, cov).all(), (cov * 100).round(1)
+
+
+def test_kinked_std_against_sampling() -> None:
+    """The std of ``g.z + w (a.z - d)_+`` (the output across one breakpoint) against
+    500k samples, and equal to first order far from the breakpoint."""
+    rng = np.random.default_rng(5)
+    g, a = np.array([1.0, -0.5, 0.3]), np.array([0.4, 0.8, -0.2])
+    z = rng.standard_normal((500_000, 3))
+    for w, d in ((2.5, 0.3), (-0.8, 0.0), (4.0, 1.2)):
+        y = z @ g + w * np.maximum(z @ a - d, 0.0)
+        r = un._kinked_std(g[None], a[None], np.array([[w]]), np.array([d]))
+        assert r[0, 0] * np.linalg.norm(g) == pytest.approx(y.std(), rel=5e-3)
+    far = un._kinked_std(g[None], a[None], np.array([[3.0]]), np.array([50.0]))
+    assert far[0, 0] == pytest.approx(1.0, abs=1e-12)
 
 
 def test_update_reuses_sensitivities_until_the_point_moves(

@@ -17,6 +17,7 @@ string reason                     # why it is invalid (empty when valid)
 uint8 FIRST_ORDER_TRUSTED=0
 uint8 FIRST_ORDER_CONTACT_TRANSITION=1   # compression within a few sigma of contact onset
 uint8 FIRST_ORDER_SLIP_TRANSITION=2      # tangential force within a few sigma of the friction bound
+uint8 FIRST_ORDER_CURVE_KINK=3           # a breakpoint of its curves near enough to widen a std
 float64[] pressure_std            # [Pa] per site
 float64[] normal_force_std        # [N] per site
 float64 peak_pressure_std         # [Pa] of the site holding the peak

@@ -28,13 +28,14 @@ per input; sensitivities are refreshed only when the operating point moves by mo
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import erfc
 
 from .calibration import dorsal_tissue_modulus, overrides_from_map
 from .errors import ConfigError, InputError
@@ -44,6 +45,7 @@ from .outputs import Estimate, _attachments, _attachments_2d
 from .solvers import Equilibrium, constraints, forces, kkt_matrix, prepare, relax_factor
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 Overrides = Callable[[float], dict[str, float]]
 
 #: z = ln(multiplier) of a range [lower, upper] read as nominal * exp(+-2 sigma)
@@ -52,6 +54,16 @@ RANGE_SIGMAS = 2.0
 CI95_SIGMAS = 1.959963984540054
 #: finite-difference step in z, as a fraction of the source's sigma
 FD_FRACTION = 1e-3
+#: the site nodes' step for the site outputs' position derivatives [m] (far inside the
+#: curves' smoothing bands, far above round-off)
+Q_STEP_M = 1e-8
+#: breakpoints within this many sd of a site coordinate are checked (Propagator._kink_ratios)
+KINK_SIGMAS = 2.0
+#: a site whose nearest breakpoint widens a published std by more than this is flagged
+KINK_RATIO = 1.25
+#: how far a site coordinate may move inside a breakpoint's smoothing band before the
+#: sensitivities are refreshed, as a fraction of the band's half-width
+BAND_FRACTION = 1.0
 
 
 class SourceKind(Enum):
@@ -232,6 +244,11 @@ class FirstOrder(IntEnum):
     TRUSTED = 0
     CONTACT_TRANSITION = 1  # compression within a few sigma of the contact onset
     SLIP_TRANSITION = 2  # tangential force within a few sigma of the friction bound
+    CURVE_KINK = 3  # a breakpoint of its curves near enough to widen a published std
+
+
+_CONTACT, _SLIP = int(FirstOrder.CONTACT_TRANSITION), int(FirstOrder.SLIP_TRANSITION)
+_KINK = int(FirstOrder.CURVE_KINK)
 
 
 @dataclass(frozen=True)
@@ -267,6 +284,8 @@ class Sensitivity:
     state: tuple[int, ...]  # contact states there
     n_att: int
     n_sites: int
+    # (U,) per site: the std across its curves' nearest breakpoints over first order
+    kink_ratio: FloatArray | None = field(default=None, compare=False)
 
     def rows(self, what: str) -> FloatArray:
         """The rows of one output block (see the class docstring)."""
@@ -366,22 +385,35 @@ class Propagator:
         self._last: Uncertainty | None = None  # the last result (returned again if equal)
         self._last_key: tuple[object, ...] = ()
         n = model.n_sites
-        self._sd_delta: list[float] = [0.0] * n
-        self._sd_margin: list[float] = [0.0] * n
+        self._thr_delta: list[float] = [0.0] * n  # flag below: k sd + smoothing [m]
+        self._thr_margin: list[float] = [0.0] * n  # flag below: k sd [N]
+        self._kink: list[int] = [0] * n  # CURVE_KINK where a breakpoint widens a std
         self._p_sd: list[float] = [0.0] * n  # pressure std per site [Pa]
         self._p_cov: list[list[float]] = [[0.0] * n for _ in range(n)]  # [Pa^2]
-        self._p_gap_sd: list[list[float]] = [[0.0] * n for _ in range(n)]  # std of p_i - p_j
+        self._p_gap: list[list[float]] = [[0.0] * n for _ in range(n)]
         self._mu: list[float] = model.mu.tolist()
+        # attachment nodes coloured so that no attachment has two of one colour
+        self._pose_colours = _pose_colouring(model)
+        # per axis, the coordinate of the site node each site-output row depends on
+        u, kd = model.n_sites, model.dim - 1
+        row_site = np.concatenate([np.tile(np.arange(u), 3), np.repeat(np.arange(u), kd)])
+        self._row_dof = [model.site_node[row_site] * model.dim + c for c in range(model.dim)]
         finite = np.isfinite(model.mu)
         self._mu0 = np.where(finite, model.mu, 0.0)  # friction margin: 0 rows where no limit
         self._finite = finite.astype(float)
         self._tol = model.smoothing
         # the curves' breakpoints past the contact onset (padding columns dropped): the
         # normal curve on the compression, the odd tangential curve on |displacement|
-        self._nx = [[float(x) for x in row[1:] if x < 1e8] for row in model.nx]
-        self._tx = [[float(x) for x in row[1:] if x < 1e8] for row in model.tx]
-        self._at: tuple[float, ...] = ()  # site coordinates at the refresh [m]
-        self._segments: tuple[int, ...] = ()
+        w = model.smoothing
+        # per site the breakpoints past the contact onset and their slope steps (padding
+        # dropped), for the breakpoint check
+        self._kinks_n = [_kinks(xs, ks) for xs, ks in zip(model.nx, model.ndk, strict=True)]
+        self._kinks_t = [_kinks(xs, ks) for xs, ks in zip(model.tx, model.tdk, strict=True)]
+        self._nx = [_edges(row[1:], w) for row in model.nx]
+        self._tx = [_edges(row[1:], w) for row in model.tx]
+        self._state: list[int] = []  # contact states at the refresh
+        self._lo: list[float] = []  # site coordinates' range that reuses it [m]
+        self._hi: list[float] = []
 
     @property
     def sensitivity(self) -> Sensitivity | None:
@@ -393,29 +425,22 @@ class Propagator:
         quasi-static step it was solved with, None: relaxed). Refreshes the sensitivities
         when the contact states, the curves' segments or the operating point changed."""
         f = eq.forces
-        delta, fn = f.delta.tolist(), f.fn.tolist()
-        kd = self.model.dim - 1
-        # a lifted site's tangential spring carries nothing (and its slip is reset)
-        tang = [t if fn[i // kd] > 0.0 else 0.0 for i, t in enumerate(f.ut.ravel().tolist())]
-        at = (*delta, *tang)
-        state = tuple(est.state.tolist())
-        segments = (
-            *(bisect_right(xs, d) for xs, d in zip(self._nx, delta, strict=True)),
-            *(bisect_right(self._tx[i // kd], abs(t)) for i, t in enumerate(tang)),
-        )
-        sens = self._sens
-        lim = self.refresh_m
-        if (
-            sens is None
-            or sens.state != state
-            or segments != self._segments
-            or any(abs(a - b) > lim for a, b in zip(at, self._at, strict=True))
-        ):
-            self._refresh(self.sensitivities(eq, dt, state))
-            self._at, self._segments = at, segments
+        delta = f.delta.tolist()
+        state = est.state.tolist()
+        stale = self._sens is None or state != self._state
+        if not stale:
+            for lo, v, hi in zip(self._lo, delta + f.ut.ravel().tolist(), self._hi, strict=True):
+                if v < lo or v > hi:
+                    stale = True
+                    break
+        if stale:
+            self._refresh(self.sensitivities(eq, dt, tuple(state)))
+            self._state = state
         std = self._std
         assert std is not None
-        sites, peak, peak_std = self._flags(f, delta, fn, est)
+        sites, peak, peak_std = self._flags(f, delta, est)
+        if stale:
+            self._box(delta, f.ut.tolist(), f.fn.tolist(), sites)
         key = (sites, peak, peak_std)
         last = self._last
         if (
@@ -437,6 +462,50 @@ class Propagator:
         self._last, self._last_key = out, key
         return out
 
+    def _box(
+        self, delta: list[float], ut: list[list[float]], fn: list[float], flags: tuple[int, ...]
+    ) -> None:
+        """The range of each site coordinate (compression, then tangential displacement)
+        that reuses the sensitivities just computed: within ``refresh_m``, and inside the
+        same zone of the site's piecewise-linear curve (a straight piece, or a breakpoint's
+        smoothing band, where the slope moves continuously: there within
+        ``BAND_FRACTION`` of its half-width). Not the zones of a site flagged (``flags``):
+        its figures are already marked as beyond first order, and it is the one that moves
+        most (near lift-off or slip). A lifted site's tangential spring carries nothing: no
+        limit (its return is a state change)."""
+        lo, hi = [], []
+        inf, r_far = math.inf, self.refresh_m
+        for edges, d, flag in zip(self._nx, delta, flags, strict=True):
+            a, b, r = self._zone(edges, d) if not flag else (-inf, inf, r_far)
+            lo.append(max(d - r, a))
+            hi.append(min(d + r, b))
+        for edges, row, fi, flag in zip(self._tx, ut, fn, flags, strict=True):
+            for t in row:
+                if fi <= 0.0:
+                    lo.append(-inf)
+                    hi.append(inf)
+                    continue
+                if flag:
+                    lo.append(t - r_far)
+                    hi.append(t + r_far)
+                    continue
+                # the odd curve's zones in |t|; the first straight piece spans zero
+                a, b, r = self._zone(edges, abs(t))
+                if a == -inf:
+                    a = -b
+                a, b = (a, b) if t >= 0.0 else (-b, -a)
+                lo.append(max(t - r, a))
+                hi.append(min(t + r, b))
+        self._lo, self._hi = lo, hi
+
+    def _zone(self, edges: list[float], x: float) -> tuple[float, float, float]:
+        """The zone of ``x`` among ``edges`` (breakpoints -+ the smoothing half-width):
+        its ends and how far ``x`` may move in it [m]."""
+        k = bisect_right(edges, x)
+        a = edges[k - 1] if k else -math.inf
+        b = edges[k] if k < len(edges) else math.inf
+        return a, b, BAND_FRACTION * self._tol if k % 2 else self.refresh_m
+
     def _refresh(self, sens: Sensitivity) -> None:
         """Keep ``sens`` and what the per-input flags read from it (Python floats)."""
         model = self.model
@@ -454,29 +523,39 @@ class Propagator:
             False,
             self.sources.names,
         )
-        self._sd_delta = sd[2 * a3 + u : 2 * a3 + 2 * u].tolist()
-        self._sd_margin = sd[2 * a3 + 2 * u : 2 * a3 + 3 * u].tolist()
+        k = self.flag_sigmas
+        self._thr_delta = (k * sd[2 * a3 + u : 2 * a3 + 2 * u] + self._tol).tolist()
+        self._thr_margin = (k * sd[2 * a3 + 2 * u : 2 * a3 + 3 * u]).tolist()
+        ratio = sens.kink_ratio if sens.kink_ratio is not None else np.ones(u)
+        self._kink = [_KINK if r > KINK_RATIO else 0 for r in ratio.tolist()]
         g = sens.G[2 * a3 : 2 * a3 + u] / model.site_area[:, None]
         cov = g @ g.T
         var = np.diag(cov)
         self._p_sd = np.sqrt(var).tolist()
         self._p_cov = cov.tolist()
-        self._p_gap_sd = np.sqrt(np.maximum(var[:, None] + var[None, :] - 2.0 * cov, 0.0)).tolist()
+        gap_var = np.maximum(var[:, None] + var[None, :] - 2.0 * cov, 0.0)
+        self._p_gap = (k * np.sqrt(gap_var)).tolist()  # k sigma of p_i - p_j
 
     # -- the refresh
 
     def sensitivities(
-        self, eq: Equilibrium, dt: float | None = None, state: tuple[int, ...] | None = None
+        self,
+        eq: Equilibrium,
+        dt: float | None = None,
+        state: tuple[int, ...] | None = None,
     ) -> Sensitivity:
         """Sensitivities at ``eq`` (the full first-order computation); ``state``: the
         contact states there if known (else computed).
 
-        One force evaluation of the nominal model at ``eq`` (its ``K`` builds the KKT
-        matrix), then per source one at ``(z = h, q)`` (a column of ``dr/dz``) and, after
-        one KKT solve for all columns, one at ``(z = h, q + h dq/dz)`` (the column of the
-        total ``dy/dz``): ``1 + 2 n_src`` evaluations, no re-solve. Forward differences:
-        every output is smooth in ``z`` over ``h = 1e-3 sigma`` away from the transitions
-        that the flags mark, and a forward step costs half a central one.
+        ``dy/dz = dy/dz|q + dy/dq dq/dz``. One force evaluation of the nominal model at
+        ``eq`` (its ``K`` builds the KKT matrix); per source one at ``(z = h, q)``: a
+        column of ``dr/dz`` and of the site outputs' ``dy/dz|q``; one KKT solve for all
+        columns. The site outputs (normal force, compression, friction margin, tangential
+        displacement) depend on their own site node only, so their ``dy/dq`` comes from
+        ``d`` more evaluations, each moving every site node along one axis at once; the
+        attachment poses depend on ``q`` alone and are evaluated at ``q + h dq/dz``. So
+        ``1 + n_src + d`` evaluations, no re-solve. Forward differences: every output is
+        smooth over the steps away from the transitions that the flags mark.
         """
         model = self.model
         prep = eq.prep if eq.prep is not None else prepare(model, eq.u)
@@ -484,38 +563,145 @@ class Propagator:
         slip, relax = hist.slip, hist.relax
         f0 = forces(model, prep, eq.q, None, slip, relax, factor, 'clip', True)
         assert f0.K is not None
-        N = model.n_dof
+        N, dim = model.n_dof, model.dim
         _, J = constraints(model, eq.q)
         A = kkt_matrix(model, f0.K, J, eq.lam)
         n_src = len(self.sources.sources)
+        steps = np.array(self._steps)
+        s0 = self._site_rows(f0)
         dr = np.zeros((N + len(eq.lam), n_src))
-        preps: list[tuple[Model, Prepared]] = []
+        ys = np.zeros((len(s0), n_src))  # site outputs' dy/dz at fixed q
         for j, s in enumerate(self.sources.sources):
             mz, pz = self._perturbed(j, s, self._steps[j], eq.u)
             fz = forces(mz, pz, eq.q, None, slip, relax, factor, 'clip', False)
-            dr[:N, j] = (fz.f - f0.f) / self._steps[j]
-            preps.append((mz, pz))
+            dr[:N, j] = fz.f - f0.f
+            ys[:, j] = self._site_rows(fz) - s0
+        dr /= steps
+        ys /= steps
         try:
-            dx = np.linalg.solve(A, -dr)
+            dq = np.linalg.solve(A, -dr)[:N]
         except np.linalg.LinAlgError as err:
             msg = f'uncertainty: singular KKT matrix at the operating point ({err})'
             raise InputError(msg) from err
-        y0 = _outputs(model, prep, eq.q, f0, self._mu0, self._finite)
-        G = np.zeros((len(y0), n_src))
-        for j, (mz, pz) in enumerate(preps):
-            h = self._steps[j]
-            qz = eq.q + h * dx[:N, j]
-            fz = forces(mz, pz, qz, None, slip, relax, factor, 'clip', False)
-            G[:, j] = (_outputs(mz, pz, qz, fz, self._mu0, self._finite) - y0) * (
-                self.sources.sources[j].sigma / h
-            )
-        return Sensitivity(
+        # site outputs: each row's derivative along each axis of its site node
+        dof = self._row_dof
+        jac = []
+        for c in range(dim):
+            qc = eq.q.copy()
+            qc[model.site_node * dim + c] += Q_STEP_M
+            fc = forces(model, prep, qc, None, slip, relax, factor, 'clip', False)
+            jac.append((self._site_rows(fc) - s0) / Q_STEP_M)
+            ys += jac[c][:, None] * dq[dof[c]]
+        # attachment poses: their Jacobian from one evaluation per node colour and axis
+        # (no attachment has two nodes of one colour)
+        a0 = _poses(model, eq.q, prep)
+        J_pose = np.zeros((len(a0), N))
+        for dofs, rows, owner in self._pose_colours:
+            for c in range(dim):
+                qc = eq.q.copy()
+                qc[dofs + c] += Q_STEP_M
+                dp = (_poses(model, qc, prep) - a0) / Q_STEP_M
+                J_pose[rows, dofs[owner] + c] = dp[rows]
+        ya = J_pose @ dq
+        sigma = np.array([src.sigma for src in self.sources.sources])
+        G = np.vstack([ya, ys]) * sigma
+        sens = Sensitivity(
             G,
             eq.q.copy(),
             tuple(contact_states(model, f0).tolist()) if state is None else state,
             len(model.attachment_names),
             model.n_sites,
         )
+        kink = self._kink_ratios(sens, prep, f0, A, jac, J_pose)
+        return replace(sens, kink_ratio=kink)
+
+    def _kink_ratios(
+        self,
+        sens: Sensitivity,
+        prep: Prepared,
+        f0: Forces,
+        A: FloatArray,
+        jac: list[FloatArray],
+        J_pose: FloatArray,
+    ) -> FloatArray:
+        """Per site: how far a breakpoint of its curves within ``KINK_SIGMAS`` sd of its
+        compression or tangential displacement moves the published stds (translation,
+        rotation, the other sites' normal forces), as the largest ratio of the std across
+        it to the first-order std (1: no breakpoint near).
+
+        Past a breakpoint the site's stiffness along its coordinate ``e`` (``-normal`` or a
+        tangent) changes by the slope step ``dk``: ``A' = A - dk e e^T``, so
+        ``dq/dz`` changes by ``v dk (e^T dq/dz) / (1 - dk e^T v)``, ``v = A^-1 e``
+        (Sherman-Morrison): every output's sensitivity changes by ``w a^T`` with ``a``
+        the coordinate's sensitivity. The output is then piecewise linear in the
+        coordinate, ``y = g.z + w (a.z - d)_+``, and its std has a closed form
+        (:func:`_kinked_std`). One solve for all breakpoints, no evaluation.
+        """
+        model = self.model
+        n_u, dim, kd = model.n_sites, model.dim, model.dim - 1
+        ratio = np.ones(n_u)
+        a3 = 3 * sens.n_att
+        G = sens.G
+        comp = G[2 * a3 + n_u : 2 * a3 + 2 * n_u]
+        tang = G[2 * a3 + 3 * n_u :]
+        fn, delta, ut = f0.fn.tolist(), f0.delta.tolist(), f0.ut.tolist()
+        sd_n = np.sqrt((comp**2).sum(axis=1)).tolist()
+        sd_t = np.sqrt((tang**2).sum(axis=1)).tolist()
+        # (site, the coordinate's sensitivity towards the breakpoint, its distance [m],
+        # the slope step past it [N/m], the coordinate's direction in q (KKT-padded), sign)
+        cands: list[tuple[int, FloatArray, float, float, FloatArray, float]] = []
+        for i in range(n_u):
+            if fn[i] <= 0.0:
+                continue
+            near = [
+                (-prep.normal[i], comp[i], b - delta[i], dk)
+                for b, dk in _near(self._kinks_n[i], delta[i], KINK_SIGMAS * sd_n[i], False)
+            ]
+            for k in range(kd):
+                t, lim = ut[i][k], KINK_SIGMAS * sd_t[i * kd + k]
+                near += [
+                    (prep.tangent[i, k], tang[i * kd + k], b - t, dk)
+                    for b, dk in _near(self._kinks_t[i], t, lim, True)
+                ]
+            node = int(model.site_node[i]) * dim
+            for e_dir, a, d, dk in near:
+                e = np.zeros(len(A))
+                e[node : node + dim] = e_dir
+                sgn = 1.0 if d > 0.0 else -1.0
+                cands.append((i, sgn * a, abs(d), dk, e, sgn))
+        if not cands:
+            return ratio
+        N = model.n_dof
+        site = np.array([c[0] for c in cands])
+        a_c = np.array([c[1] for c in cands])  # (C, n_src)
+        d_c = np.array([c[2] for c in cands])
+        step = np.array([c[3] for c in cands])
+        E = np.array([c[4] for c in cands]).T  # (N + m, C)
+        V = np.linalg.solve(A, E)[:N]
+        fac = (
+            np.array([c[5] for c in cands]) * step / (1.0 - step * np.einsum('nc,nc->c', E[:N], V))
+        )
+        # the published rows: attachment poses with a spread, then the normal forces (the
+        # breakpoint's own site's force left out: the step acts on it directly)
+        g_all = np.vstack([G[: 2 * a3], G[2 * a3 : 2 * a3 + n_u]])
+        w_fn = jac[0][:n_u, None] * V[self._row_dof[0][:n_u]]
+        for k in range(1, dim):
+            w_fn = w_fn + jac[k][:n_u, None] * V[self._row_dof[k][:n_u]]
+        W = np.vstack([J_pose @ V, w_fn]) * fac  # (R, C)
+        W[2 * a3 + site, np.arange(len(cands))] = 0.0
+        on = (g_all**2).sum(axis=1) > 0.0
+        r = _kinked_std(g_all[on], a_c, W[on], d_c)
+        np.maximum.at(ratio, site, r.max(axis=0))
+        return ratio
+
+    def _site_rows(self, f: Forces) -> FloatArray:
+        """Normal force, compression, friction margin ``mu fn - |f_trial|`` (0 where a site
+        has no friction limit) and tangential displacement per site (:class:`Sensitivity`)."""
+        trial = (
+            np.abs(f.f_trial[:, 0]) if f.f_trial.shape[1] == 1 else np.sqrt((f.f_trial**2).sum(1))
+        )
+        margin = (self._mu0 * f.fn - trial) * self._finite
+        return np.concatenate([f.fn, f.delta, margin, f.ut.ravel()])
 
     def _perturbed(self, j: int, s: Source, z: float, u: FloatArray) -> tuple[Model, Prepared]:
         mz = self._models[j]
@@ -527,41 +713,128 @@ class Propagator:
         return mz, prepare(mz, u)
 
     def _flags(
-        self, f: Forces, delta: list[float], fn: list[float], est: Estimate
+        self, f: Forces, delta: list[float], est: Estimate
     ) -> tuple[tuple[int, ...], bool, float]:
         """Per-site first-order validity at the current estimate, whether the peak pressure
         may switch site, and the peak's std [Pa] (per input: Python floats, U is small)."""
-        k = self.flag_sigmas
-        n = self.model.n_sites
-        sites = [0] * n
-        trial = (
-            np.abs(f.f_trial[:, 0]) if f.f_trial.shape[1] == 1 else np.sqrt((f.f_trial**2).sum(1))
+        ft = f.f_trial
+        trial = ft.ravel().tolist() if ft.shape[1] == 1 else np.sqrt((ft**2).sum(1)).tolist()
+        # the compression within the onset's reach (its smoothing band, where the contact
+        # law itself is curved, plus k sigma), or the tangential force within k sigma of
+        # the friction bound (mu inf: no limit, never flagged)
+        sites = tuple(
+            _CONTACT if abs(d) < td else _SLIP if fi > 0.0 and abs(mu * fi - abs(tr)) < tm else kink
+            for d, fi, tr, mu, td, tm, kink in zip(
+                delta,
+                f.fn.tolist(),
+                trial,
+                self._mu,
+                self._thr_delta,
+                self._thr_margin,
+                self._kink,
+                strict=True,
+            )
         )
-        rows = zip(
-            delta,
-            fn,
-            trial.tolist(),
-            self._mu,
-            self._sd_delta,
-            self._sd_margin,
-            strict=True,
-        )
-        for i, (d, fi, tr, mu, sd_d, sd_m) in enumerate(rows):
-            # within the smoothing band of the onset the contact law itself is curved
-            if abs(d) < k * sd_d + self._tol:
-                sites[i] = int(FirstOrder.CONTACT_TRANSITION)
-            elif fi > 0.0 and math.isfinite(mu) and abs(mu * fi - tr) < k * sd_m:
-                sites[i] = int(FirstOrder.SLIP_TRANSITION)
-        if n == 0:
-            return tuple(sites), False, 0.0
+        if not sites:
+            return sites, False, 0.0
         pressure = est.pressure.tolist()
-        top = max(range(n), key=pressure.__getitem__)
-        p_top, gap_sd = pressure[top], self._p_gap_sd[top]
+        p_top = max(pressure)
+        top = pressure.index(p_top)
         # sites that may hold the peak under the spread: the max switches between them
-        ties = [i for i in range(n) if i != top and p_top - pressure[i] < k * gap_sd[i]]
+        ties = [
+            i
+            for i, (p, gap) in enumerate(zip(pressure, self._p_gap[top], strict=True))
+            if p_top - p < gap and i != top
+        ]
         if not ties:
-            return tuple(sites), False, self._p_sd[top]
-        return tuple(sites), True, max_std([top, *ties], pressure, self._p_cov)
+            return sites, False, self._p_sd[top]
+        return sites, True, max_std([top, *ties], pressure, self._p_cov)
+
+
+def _pose_colouring(model: Model) -> list[tuple[IntArray, IntArray, IntArray]]:
+    """Greedy colouring of the attachment nodes (nodes of one attachment conflict): per
+    colour the first dofs of its nodes, the pose rows they move (rows flat as
+    ``_poses``: the translations (A, 3), then the rotations (A, 3)) and, per row, which
+    of those nodes moves it."""
+    n_att = len(model.attachment_names)
+    colour: dict[int, int] = {}
+    for ids in model.attachment_nodes:
+        used = {colour[int(n)] for n in ids if int(n) in colour}
+        for n in ids:
+            if int(n) not in colour:
+                c = next(k for k in range(len(colour) + 1) if k not in used)
+                colour[int(n)] = c
+                used.add(c)
+    out = []
+    for c in sorted(set(colour.values())):
+        nodes = [n for n, k in colour.items() if k == c]
+        rows, owner = [], []
+        for a, ids in enumerate(model.attachment_nodes):
+            hit = [nodes.index(int(n)) for n in ids if int(n) in nodes]
+            if hit:
+                for r in (*range(3 * a, 3 * a + 3), *range(3 * (n_att + a), 3 * (n_att + a) + 3)):
+                    rows.append(r)
+                    owner.append(hit[0])
+        out.append(
+            (
+                np.array(nodes, dtype=np.int64) * model.dim,
+                np.array(rows, dtype=np.int64),
+                np.array(owner, dtype=np.int64),
+            )
+        )
+    return out
+
+
+def _kinks(xs: FloatArray, dks: FloatArray) -> tuple[list[float], list[float]]:
+    keep = [(float(x), float(k)) for x, k in zip(xs[1:], dks[1:], strict=True) if x < 1e8 and k]
+    return [x for x, _ in keep], [k for _, k in keep]
+
+
+def _near(
+    kinks: tuple[list[float], list[float]], x: float, lim: float, odd: bool
+) -> list[tuple[float, float]]:
+    """The breakpoints within ``lim`` of ``x`` [m] as ``(position, slope step met going
+    there from x)``: ``kinks`` are a curve's sorted breakpoints and slope increments; an
+    odd curve's are in ``|x|``, mirrored. The slope grows past a breakpoint moving away
+    from zero and shrinks moving back."""
+    xs, dks = kinks
+    if lim <= 0.0:
+        return []
+    if not odd:
+        lo, hi = bisect_left(xs, x - lim), bisect_right(xs, x + lim)
+        return [(xs[k], dks[k] if xs[k] > x else -dks[k]) for k in range(lo, hi)]
+    ax, sign = abs(x), 1.0 if x >= 0.0 else -1.0
+    lo, hi = bisect_left(xs, ax - lim), bisect_right(xs, ax + lim)
+    out = [(sign * xs[k], dks[k] if xs[k] > ax else -dks[k]) for k in range(lo, hi)]
+    # across zero onto the other side's breakpoints (outward there)
+    out += [(-sign * xs[k], dks[k]) for k in range(bisect_right(xs, lim - ax))]
+    return out
+
+
+def _kinked_std(g: FloatArray, a: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
+    """(R, C): the std of ``y_r = g_r.z + w_rc (a_c.z - d_c)_+`` over first order's
+    ``|g_r|``, ``z ~ N(0, I)`` (per sigma), ``d >= 0``; rows ``g`` (R, n) with ``|g_r| > 0``,
+    breakpoints ``a`` (C, n), ``d`` (C,). ``g.z = beta u + eps`` with ``u = a.z ~ N(0,
+    s^2)`` and ``eps`` independent of it; the moments of ``(u - d)_+`` are those of a
+    truncated normal."""
+    s2 = (a**2).sum(axis=1)
+    s = np.sqrt(s2)
+    beta = (g @ a.T) / s2
+    t = d / s
+    pdf = np.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)
+    sf = 0.5 * erfc(t / math.sqrt(2.0))
+    e1 = s * pdf - d * sf  # E[(u - d)_+]
+    e2 = (s2 + d * d) * sf - d * s * pdf  # E[(u - d)_+^2]
+    eu = s2 * sf  # E[u (u - d)_+]
+    g2 = (g**2).sum(axis=1)[:, None]
+    var = g2 + 2.0 * eu * beta * w + (e2 - e1 * e1) * w * w
+    return np.asarray(np.sqrt(np.maximum(var, 0.0) / g2))
+
+
+def _edges(breakpoints: FloatArray, w: float) -> list[float]:
+    """Each breakpoint's smoothing band ``[x - w, x + w]`` as sorted edges [m] (padding
+    columns dropped); odd zones between them are inside a band."""
+    return [float(x + s) for x in breakpoints if x < 1e8 for s in (-w, w)]
 
 
 def _effect_at(net: Network, s: Source, z: float) -> Network:
@@ -573,19 +846,14 @@ def _effect_at(net: Network, s: Source, z: float) -> Network:
     return net.with_effect(name, enabled=True, **params)
 
 
-def _outputs(
-    model: Model, prep: Prepared, q: FloatArray, f: Forces, mu0: FloatArray, finite: FloatArray
-) -> FloatArray:
-    """The rows of :class:`Sensitivity` at ``q`` with forces ``f`` (the attachment poses as
-    ``outputs.estimate`` computes them)."""
+def _poses(model: Model, q: FloatArray, prep: Prepared) -> FloatArray:
+    """The attachments' translation (A, 3) [m] and rotation (A, 3) [rad], flat, as
+    ``outputs.estimate`` computes them."""
     if model.dim == 2:
         trans, rot = _attachments_2d(model, q, prep)
     else:
         trans, rot = _attachments(model, q.reshape(-1, model.dim), prep)
-    trial = np.abs(f.f_trial[:, 0]) if f.f_trial.shape[1] == 1 else np.sqrt((f.f_trial**2).sum(1))
-    # mu fn - |f_trial| [N] (0 rows where a site has no friction limit)
-    margin = (mu0 * f.fn - trial) * finite
-    return np.concatenate([trans.ravel(), rot.ravel(), f.fn, f.delta, margin, f.ut.ravel()])
+    return np.concatenate([trans.ravel(), rot.ravel()])
 
 
 def max_std(ids: list[int], mean: list[float], cov: list[list[float]]) -> float:
