@@ -469,14 +469,15 @@ class Propagator:
         that reuses the sensitivities just computed: within ``refresh_m``, and inside the
         same zone of the site's piecewise-linear curve (a straight piece, or a breakpoint's
         smoothing band, where the slope moves continuously: there within
-        ``BAND_FRACTION`` of its half-width). Not the zones of a site flagged (``flags``):
-        its figures are already marked as beyond first order, and it is the one that moves
-        most (near lift-off or slip). A lifted site's tangential spring carries nothing: no
+        ``BAND_FRACTION`` of its half-width). Not the zones of a site flagged near lift-off
+        or slip (``flags``): its figures are already marked as beyond first order, and it
+        is the one that moves most. A lifted site's tangential spring carries nothing: no
         limit (its return is a state change)."""
         lo, hi = [], []
         inf, r_far = math.inf, self.refresh_m
         for edges, d, flag in zip(self._nx, delta, flags, strict=True):
-            a, b, r = self._zone(edges, d) if not flag else (-inf, inf, r_far)
+            moving = flag in (_CONTACT, _SLIP)
+            a, b, r = (-inf, inf, r_far) if moving else self._zone(edges, d)
             lo.append(max(d - r, a))
             hi.append(min(d + r, b))
         for edges, row, fi, flag in zip(self._tx, ut, fn, flags, strict=True):
@@ -485,7 +486,7 @@ class Propagator:
                     lo.append(-inf)
                     hi.append(inf)
                     continue
-                if flag:
+                if flag in (_CONTACT, _SLIP):
                     lo.append(t - r_far)
                     hi.append(t + r_far)
                     continue
