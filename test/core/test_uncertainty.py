@@ -213,8 +213,8 @@ def within(sd: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 #: loads where every site is clear of a transition (first order must hold)
 TRUSTED = [0.0, 0.45, -0.5]
-#: loads with a site near lift-off (0.15: mc_far just lifted, pp_near at 1.1 N; -0.25:
-#: mc_near lifted, pp_far at 0.5 N)
+#: loads with a site near lift-off (0.15: mc_far just lifted, pp_far at 1.1 N; -0.25:
+#: mc_near lifted, pp_near at 0.5 N)
 FLAGGED = [0.15, -0.25]
 
 
