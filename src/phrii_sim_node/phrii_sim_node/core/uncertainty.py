@@ -28,21 +28,24 @@ per input; sensitivities are refreshed only when the operating point moves by mo
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import erfc
 
 from .calibration import dorsal_tissue_modulus, overrides_from_map
 from .errors import ConfigError, InputError
 from .model import Forces, Model, Prepared, compile_model, contact_states
 from .network import Network
-from .outputs import Estimate, estimate
+from .outputs import Estimate, _attachments, _attachments_2d
 from .solvers import Equilibrium, constraints, forces, kkt_matrix, prepare, relax_factor
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 Overrides = Callable[[float], dict[str, float]]
 
 #: z = ln(multiplier) of a range [lower, upper] read as nominal * exp(+-2 sigma)
@@ -51,6 +54,16 @@ RANGE_SIGMAS = 2.0
 CI95_SIGMAS = 1.959963984540054
 #: finite-difference step in z, as a fraction of the source's sigma
 FD_FRACTION = 1e-3
+#: the site nodes' step for the site outputs' position derivatives [m] (far inside the
+#: curves' smoothing bands, far above round-off)
+Q_STEP_M = 1e-8
+#: breakpoints within this many sd of a site coordinate are checked (Propagator._kink_ratios)
+KINK_SIGMAS = 2.0
+#: a site whose nearest breakpoint widens a published std by more than this is flagged
+KINK_RATIO = 1.25
+#: how far a site coordinate may move inside a breakpoint's smoothing band before the
+#: sensitivities are refreshed, as a fraction of the band's half-width
+BAND_FRACTION = 1.0
 
 
 class SourceKind(Enum):
@@ -231,6 +244,11 @@ class FirstOrder(IntEnum):
     TRUSTED = 0
     CONTACT_TRANSITION = 1  # compression within a few sigma of the contact onset
     SLIP_TRANSITION = 2  # tangential force within a few sigma of the friction bound
+    CURVE_KINK = 3  # a breakpoint of its curves near enough to widen a published std
+
+
+_CONTACT, _SLIP = int(FirstOrder.CONTACT_TRANSITION), int(FirstOrder.SLIP_TRANSITION)
+_KINK = int(FirstOrder.CURVE_KINK)
 
 
 @dataclass(frozen=True)
@@ -257,7 +275,8 @@ class Sensitivity:
     """Output sensitivities at one operating point, per sigma of each source.
 
     ``G`` rows: translation (A*3) [m], rotation (A*3) [rad], normal force (U) [N],
-    compression (U) [m], friction margin ``mu fn - |f_trial|`` (U) [N]; columns: sources.
+    compression (U) [m], friction margin ``mu fn - |f_trial|`` (U) [N], tangential
+    displacement less slip (U * (d - 1), site-major) [m]; columns: sources.
     """
 
     G: FloatArray  # (n_y, n_src), output units per sigma
@@ -265,6 +284,8 @@ class Sensitivity:
     state: tuple[int, ...]  # contact states there
     n_att: int
     n_sites: int
+    # (U,) per site: the std across its curves' nearest breakpoints over first order
+    kink_ratio: FloatArray | None = field(default=None, compare=False)
 
     def rows(self, what: str) -> FloatArray:
         """The rows of one output block (see the class docstring)."""
@@ -275,6 +296,7 @@ class Sensitivity:
             'normal_force': (2 * a3, 2 * a3 + u),
             'compression': (2 * a3 + u, 2 * a3 + 2 * u),
             'friction_margin': (2 * a3 + 2 * u, 2 * a3 + 3 * u),
+            'tangential': (2 * a3 + 3 * u, len(self.G)),
         }
         lo, hi = edges[what]
         return self.G[lo:hi]
@@ -303,9 +325,12 @@ def _same_compiled(a: Model, b: Model) -> bool:
 class Propagator:
     """First-order uncertainty of a model's estimates under ``sources``.
 
-    Build once per model; call :meth:`update` per input. ``refresh_m`` [m]: the operating
-    point's largest coordinate change that reuses the cached sensitivities; ``flag_sigmas``:
-    how many sigma from a transition a site is flagged.
+    Build once per model; call :meth:`update` per input. The cached sensitivities are
+    refreshed when a site's contact state changes, when a site's compression or
+    tangential displacement crosses a breakpoint of its piecewise-linear curve (the
+    stiffness, and with it every sensitivity, changes there by up to several times), or
+    when one of them moved more than ``refresh_m`` [m] since the refresh (geometry, the
+    smoothing bands). ``flag_sigmas``: how many sigma from a transition a site is flagged.
     """
 
     def __init__(
@@ -313,7 +338,7 @@ class Propagator:
         model: Model,
         sources: Sources,
         *,
-        refresh_m: float = 5e-5,
+        refresh_m: float = 2e-4,
         flag_sigmas: float = 3.0,
     ) -> None:
         if not (refresh_m >= 0.0 and flag_sigmas > 0.0):
@@ -333,8 +358,8 @@ class Propagator:
                 f'{base}: compile it with them (e.g. the map calibration)'
             )
             raise ConfigError(msg)
-        # per source: the models at z = -h and +h (None: the nominal model, inputs move)
-        self._models: list[tuple[Model, Model] | None] = []
+        # per source: the model at z = +h (None: the nominal model, an input moves)
+        self._models: list[Model | None] = []
         self._steps: list[float] = []
         for s in sources.sources:
             h = FD_FRACTION * s.sigma
@@ -345,27 +370,50 @@ class Propagator:
             if s.input is not None:
                 model.input_index(s.input)
                 self._models.append(None)
-                continue
-            pair = []
-            for z in (-h, h):
-                if s.overrides is not None:
-                    ov = dict(base)
-                    for k, v in s.overrides(z).items():
-                        ov[k] = ov.get(k, 1.0) * v
-                    pair.append(compile_model(net, ov, backend))
-                elif s.effect is not None:
-                    pair.append(compile_model(_effect_at(net, s, z), base, backend))
-                else:
-                    msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
-                    raise ConfigError(msg)
-            self._models.append((pair[0], pair[1]))
+            elif s.overrides is not None:
+                ov = dict(base)
+                for k, v in s.overrides(h).items():
+                    ov[k] = ov.get(k, 1.0) * v
+                self._models.append(compile_model(net, ov, backend))
+            elif s.effect is not None:
+                self._models.append(compile_model(_effect_at(net, s, h), base, backend))
+            else:
+                msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
+                raise ConfigError(msg)
         self._sens: Sensitivity | None = None
         self._std: Uncertainty | None = None
-        self._sd_delta: list[float] = [0.0] * model.n_sites
-        self._sd_margin: list[float] = [0.0] * model.n_sites
-        self._g_pressure = np.zeros((model.n_sites, len(sources.sources)))
+        self._last: Uncertainty | None = None  # the last result (returned again if equal)
+        self._last_key: tuple[object, ...] = ()
+        n = model.n_sites
+        self._thr_delta: list[float] = [0.0] * n  # flag below: k sd + smoothing [m]
+        self._thr_margin: list[float] = [0.0] * n  # flag below: k sd [N]
+        self._kink: list[int] = [0] * n  # CURVE_KINK where a breakpoint widens a std
+        self._p_sd: list[float] = [0.0] * n  # pressure std per site [Pa]
+        self._p_cov: list[list[float]] = [[0.0] * n for _ in range(n)]  # [Pa^2]
+        self._p_gap: list[list[float]] = [[0.0] * n for _ in range(n)]
         self._mu: list[float] = model.mu.tolist()
+        # attachment nodes coloured so that no attachment has two of one colour
+        self._pose_colours = _pose_colouring(model)
+        # per axis, the coordinate of the site node each site-output row depends on
+        u, kd = model.n_sites, model.dim - 1
+        row_site = np.concatenate([np.tile(np.arange(u), 3), np.repeat(np.arange(u), kd)])
+        self._row_dof = [model.site_node[row_site] * model.dim + c for c in range(model.dim)]
+        finite = np.isfinite(model.mu)
+        self._mu0 = np.where(finite, model.mu, 0.0)  # friction margin: 0 rows where no limit
+        self._finite = finite.astype(float)
         self._tol = model.smoothing
+        # the curves' breakpoints past the contact onset (padding columns dropped): the
+        # normal curve on the compression, the odd tangential curve on |displacement|
+        w = model.smoothing
+        # per site the breakpoints past the contact onset and their slope steps (padding
+        # dropped), for the breakpoint check
+        self._kinks_n = [_kinks(xs, ks) for xs, ks in zip(model.nx, model.ndk, strict=True)]
+        self._kinks_t = [_kinks(xs, ks) for xs, ks in zip(model.tx, model.tdk, strict=True)]
+        self._nx = [_edges(row[1:], w) for row in model.nx]
+        self._tx = [_edges(row[1:], w) for row in model.tx]
+        self._state: list[int] = []  # contact states at the refresh
+        self._lo: list[float] = []  # site coordinates' range that reuses it [m]
+        self._hi: list[float] = []
 
     @property
     def sensitivity(self) -> Sensitivity | None:
@@ -375,139 +423,419 @@ class Propagator:
     def update(self, eq: Equilibrium, est: Estimate, dt: float | None = None) -> Uncertainty:
         """The uncertainty of ``est``, the outputs of ``eq`` (a steady state; ``dt`` [s] the
         quasi-static step it was solved with, None: relaxed). Refreshes the sensitivities
-        when the operating point moved or the contact states changed."""
-        sens = self._sens
-        state = tuple(est.state.tolist())
-        if (
-            sens is None
-            or sens.state != state
-            or float(np.abs(eq.q - sens.q).max(initial=0.0)) > self.refresh_m
-        ):
-            sens = replace(self.sensitivities(eq, dt), state=state)
-            self._sens = sens
-            self._std = self._stds(sens)
-            self._sd_delta = sens.std('compression').tolist()
-            self._sd_margin = sens.std('friction_margin').tolist()
-            g = sens.rows('normal_force') / self.model.site_area[:, None]
-            self._g_pressure = g
+        when the contact states, the curves' segments or the operating point changed."""
+        f = eq.forces
+        delta = f.delta.tolist()
+        state = est.state.tolist()
+        stale = self._sens is None or state != self._state
+        if not stale:
+            for lo, v, hi in zip(self._lo, delta + f.ut.ravel().tolist(), self._hi, strict=True):
+                if v < lo or v > hi:
+                    stale = True
+                    break
+        if stale:
+            self._refresh(self.sensitivities(eq, dt, tuple(state)))
+            self._state = state
         std = self._std
         assert std is not None
-        sites, peak, top = self._flags(eq.forces, est)
-        return Uncertainty(
+        sites, peak, peak_std = self._flags(f, delta, est)
+        if stale:
+            self._box(delta, f.ut.tolist(), f.fn.tolist(), sites)
+        key = (sites, peak, peak_std)
+        last = self._last
+        if (
+            last is not None
+            and last.translation_std is std.translation_std
+            and key == self._last_key
+        ):
+            return last  # nothing changed since the last input: the same (frozen) result
+        out = Uncertainty(
             std.translation_std,
             std.rotation_std,
             std.normal_force_std,
             std.pressure_std,
-            float(std.pressure_std[top]) if self.model.n_sites else 0.0,
-            sites,
+            peak_std,
+            np.array(sites, dtype=np.int64),
             peak,
             std.sources,
         )
+        self._last, self._last_key = out, key
+        return out
+
+    def _box(
+        self, delta: list[float], ut: list[list[float]], fn: list[float], flags: tuple[int, ...]
+    ) -> None:
+        """The range of each site coordinate (compression, then tangential displacement)
+        that reuses the sensitivities just computed: within ``refresh_m``, and inside the
+        same zone of the site's piecewise-linear curve (a straight piece, or a breakpoint's
+        smoothing band, where the slope moves continuously: there within
+        ``BAND_FRACTION`` of its half-width). Not the zones of a site flagged near lift-off
+        or slip (``flags``): its figures are already marked as beyond first order, and it
+        is the one that moves most. A lifted site's tangential spring carries nothing: no
+        limit (its return is a state change)."""
+        lo, hi = [], []
+        inf, r_far = math.inf, self.refresh_m
+        for edges, d, flag in zip(self._nx, delta, flags, strict=True):
+            moving = flag in (_CONTACT, _SLIP)
+            a, b, r = (-inf, inf, r_far) if moving else self._zone(edges, d)
+            lo.append(max(d - r, a))
+            hi.append(min(d + r, b))
+        for edges, row, fi, flag in zip(self._tx, ut, fn, flags, strict=True):
+            for t in row:
+                if fi <= 0.0:
+                    lo.append(-inf)
+                    hi.append(inf)
+                    continue
+                if flag in (_CONTACT, _SLIP):
+                    lo.append(t - r_far)
+                    hi.append(t + r_far)
+                    continue
+                # the odd curve's zones in |t|; the first straight piece spans zero
+                a, b, r = self._zone(edges, abs(t))
+                if a == -inf:
+                    a = -b
+                a, b = (a, b) if t >= 0.0 else (-b, -a)
+                lo.append(max(t - r, a))
+                hi.append(min(t + r, b))
+        self._lo, self._hi = lo, hi
+
+    def _zone(self, edges: list[float], x: float) -> tuple[float, float, float]:
+        """The zone of ``x`` among ``edges`` (breakpoints -+ the smoothing half-width):
+        its ends and how far ``x`` may move in it [m]."""
+        k = bisect_right(edges, x)
+        a = edges[k - 1] if k else -math.inf
+        b = edges[k] if k < len(edges) else math.inf
+        return a, b, BAND_FRACTION * self._tol if k % 2 else self.refresh_m
+
+    def _refresh(self, sens: Sensitivity) -> None:
+        """Keep ``sens`` and what the per-input flags read from it (Python floats)."""
+        model = self.model
+        self._sens = sens
+        sd = np.sqrt((sens.G**2).sum(axis=1))
+        a3, u = 3 * sens.n_att, sens.n_sites
+        fn_std = sd[2 * a3 : 2 * a3 + u]
+        self._std = Uncertainty(
+            sd[:a3].reshape(-1, 3),
+            sd[a3 : 2 * a3].reshape(-1, 3),
+            fn_std,
+            fn_std / model.site_area,
+            0.0,
+            np.zeros(u, dtype=np.int64),
+            False,
+            self.sources.names,
+        )
+        k = self.flag_sigmas
+        self._thr_delta = (k * sd[2 * a3 + u : 2 * a3 + 2 * u] + self._tol).tolist()
+        self._thr_margin = (k * sd[2 * a3 + 2 * u : 2 * a3 + 3 * u]).tolist()
+        ratio = sens.kink_ratio if sens.kink_ratio is not None else np.ones(u)
+        self._kink = [_KINK if r > KINK_RATIO else 0 for r in ratio.tolist()]
+        g = sens.G[2 * a3 : 2 * a3 + u] / model.site_area[:, None]
+        cov = g @ g.T
+        var = np.diag(cov)
+        self._p_sd = np.sqrt(var).tolist()
+        self._p_cov = cov.tolist()
+        gap_var = np.maximum(var[:, None] + var[None, :] - 2.0 * cov, 0.0)
+        self._p_gap = (k * np.sqrt(gap_var)).tolist()  # k sigma of p_i - p_j
 
     # -- the refresh
 
-    def sensitivities(self, eq: Equilibrium, dt: float | None = None) -> Sensitivity:
-        """Sensitivities at ``eq`` (the full first-order computation)."""
+    def sensitivities(
+        self,
+        eq: Equilibrium,
+        dt: float | None = None,
+        state: tuple[int, ...] | None = None,
+    ) -> Sensitivity:
+        """Sensitivities at ``eq`` (the full first-order computation); ``state``: the
+        contact states there if known (else computed).
+
+        ``dy/dz = dy/dz|q + dy/dq dq/dz``. One force evaluation of the nominal model at
+        ``eq`` (its ``K`` builds the KKT matrix); per source one at ``(z = h, q)``: a
+        column of ``dr/dz`` and of the site outputs' ``dy/dz|q``; one KKT solve for all
+        columns. The site outputs (normal force, compression, friction margin, tangential
+        displacement) depend on their own site node only, so their ``dy/dq`` comes from
+        ``d`` more evaluations, each moving every site node along one axis at once; the
+        attachment poses depend on ``q`` alone and are evaluated at ``q + h dq/dz``. So
+        ``1 + n_src + d`` evaluations, no re-solve. Forward differences: every output is
+        smooth over the steps away from the transitions that the flags mark.
+        """
         model = self.model
         prep = eq.prep if eq.prep is not None else prepare(model, eq.u)
         hist, factor = eq.history, relax_factor(model, dt)
-        f0 = forces(model, prep, eq.q, None, hist.slip, hist.relax, factor, 'clip', True)
+        slip, relax = hist.slip, hist.relax
+        f0 = forces(model, prep, eq.q, None, slip, relax, factor, 'clip', True)
         assert f0.K is not None
-        N, m = model.n_dof, len(model.con_len)
+        N, dim = model.n_dof, model.dim
         _, J = constraints(model, eq.q)
         A = kkt_matrix(model, f0.K, J, eq.lam)
         n_src = len(self.sources.sources)
-        dr = np.zeros((N + m, n_src))
-        preps: list[tuple[tuple[Model, Prepared], tuple[Model, Prepared]]] = []
+        steps = np.array(self._steps)
+        s0 = self._site_rows(f0)
+        dr = np.zeros((N + len(eq.lam), n_src))
+        ys = np.zeros((len(s0), n_src))  # site outputs' dy/dz at fixed q
         for j, s in enumerate(self.sources.sources):
-            h = self._steps[j]
-            pair = []
-            for k, z in enumerate((-h, h)):
-                mz, pz = self._perturbed(j, s, z, eq.u)
-                fz = forces(mz, pz, eq.q, None, hist.slip, hist.relax, factor, 'clip', False)
-                dr[:N, j] += (1.0 if k else -1.0) * fz.f / (2.0 * h)
-                pair.append((mz, pz))
-            preps.append((pair[0], pair[1]))
+            mz, pz = self._perturbed(j, s, self._steps[j], eq.u)
+            fz = forces(mz, pz, eq.q, None, slip, relax, factor, 'clip', False)
+            dr[:N, j] = fz.f - f0.f
+            ys[:, j] = self._site_rows(fz) - s0
+        dr /= steps
+        ys /= steps
         try:
-            dx = np.linalg.solve(A, -dr)
+            dq = np.linalg.solve(A, -dr)[:N]
         except np.linalg.LinAlgError as err:
             msg = f'uncertainty: singular KKT matrix at the operating point ({err})'
             raise InputError(msg) from err
-        rows = []
-        for j in range(n_src):
-            h = self._steps[j]
-            ys = []
-            for k, sign in enumerate((-1.0, 1.0)):
-                mz, pz = preps[j][k]
-                qz = eq.q + sign * h * dx[:N, j]
-                fz = forces(mz, pz, qz, None, hist.slip, hist.relax, factor, 'clip', False)
-                ys.append(_outputs(mz, pz, qz, eq, fz))
-            rows.append((ys[1] - ys[0]) / (2.0 * h) * self.sources.sources[j].sigma)
-        G = np.array(rows).T if rows else np.zeros((_n_outputs(model), 0))
-        return Sensitivity(
+        # site outputs: each row's derivative along each axis of its site node
+        dof = self._row_dof
+        jac = []
+        for c in range(dim):
+            qc = eq.q.copy()
+            qc[model.site_node * dim + c] += Q_STEP_M
+            fc = forces(model, prep, qc, None, slip, relax, factor, 'clip', False)
+            jac.append((self._site_rows(fc) - s0) / Q_STEP_M)
+            ys += jac[c][:, None] * dq[dof[c]]
+        # attachment poses: their Jacobian from one evaluation per node colour and axis
+        # (no attachment has two nodes of one colour)
+        a0 = _poses(model, eq.q, prep)
+        J_pose = np.zeros((len(a0), N))
+        for dofs, rows, owner in self._pose_colours:
+            for c in range(dim):
+                qc = eq.q.copy()
+                qc[dofs + c] += Q_STEP_M
+                dp = (_poses(model, qc, prep) - a0) / Q_STEP_M
+                J_pose[rows, dofs[owner] + c] = dp[rows]
+        ya = J_pose @ dq
+        sigma = np.array([src.sigma for src in self.sources.sources])
+        G = np.vstack([ya, ys]) * sigma
+        sens = Sensitivity(
             G,
             eq.q.copy(),
-            tuple(contact_states(model, f0).tolist()),
+            tuple(contact_states(model, f0).tolist()) if state is None else state,
             len(model.attachment_names),
             model.n_sites,
         )
+        kink = self._kink_ratios(sens, prep, f0, A, jac, J_pose)
+        return replace(sens, kink_ratio=kink)
+
+    def _kink_ratios(
+        self,
+        sens: Sensitivity,
+        prep: Prepared,
+        f0: Forces,
+        A: FloatArray,
+        jac: list[FloatArray],
+        J_pose: FloatArray,
+    ) -> FloatArray:
+        """Per site: how far a breakpoint of its curves within ``KINK_SIGMAS`` sd of its
+        compression or tangential displacement moves the published stds (translation,
+        rotation, the other sites' normal forces), as the largest ratio of the std across
+        it to the first-order std (1: no breakpoint near).
+
+        Past a breakpoint the site's stiffness along its coordinate ``e`` (``-normal`` or a
+        tangent) changes by the slope step ``dk``: ``A' = A - dk e e^T``, so
+        ``dq/dz`` changes by ``v dk (e^T dq/dz) / (1 - dk e^T v)``, ``v = A^-1 e``
+        (Sherman-Morrison): every output's sensitivity changes by ``w a^T`` with ``a``
+        the coordinate's sensitivity. The output is then piecewise linear in the
+        coordinate, ``y = g.z + w (a.z - d)_+``, and its std has a closed form
+        (:func:`_kinked_std`). One solve for all breakpoints, no evaluation.
+        """
+        model = self.model
+        n_u, dim, kd = model.n_sites, model.dim, model.dim - 1
+        ratio = np.ones(n_u)
+        a3 = 3 * sens.n_att
+        G = sens.G
+        comp = G[2 * a3 + n_u : 2 * a3 + 2 * n_u]
+        tang = G[2 * a3 + 3 * n_u :]
+        fn, delta, ut = f0.fn.tolist(), f0.delta.tolist(), f0.ut.tolist()
+        sd_n = np.sqrt((comp**2).sum(axis=1)).tolist()
+        sd_t = np.sqrt((tang**2).sum(axis=1)).tolist()
+        # (site, the coordinate's sensitivity towards the breakpoint, its distance [m],
+        # the slope step past it [N/m], the coordinate's direction in q (KKT-padded), sign)
+        cands: list[tuple[int, FloatArray, float, float, FloatArray, float]] = []
+        for i in range(n_u):
+            if fn[i] <= 0.0:
+                continue
+            near = [
+                (-prep.normal[i], comp[i], b - delta[i], dk)
+                for b, dk in _near(self._kinks_n[i], delta[i], KINK_SIGMAS * sd_n[i], False)
+            ]
+            for k in range(kd):
+                t, lim = ut[i][k], KINK_SIGMAS * sd_t[i * kd + k]
+                near += [
+                    (prep.tangent[i, k], tang[i * kd + k], b - t, dk)
+                    for b, dk in _near(self._kinks_t[i], t, lim, True)
+                ]
+            node = int(model.site_node[i]) * dim
+            for e_dir, a, d, dk in near:
+                e = np.zeros(len(A))
+                e[node : node + dim] = e_dir
+                sgn = 1.0 if d > 0.0 else -1.0
+                cands.append((i, sgn * a, abs(d), dk, e, sgn))
+        if not cands:
+            return ratio
+        N = model.n_dof
+        site = np.array([c[0] for c in cands])
+        a_c = np.array([c[1] for c in cands])  # (C, n_src)
+        d_c = np.array([c[2] for c in cands])
+        step = np.array([c[3] for c in cands])
+        E = np.array([c[4] for c in cands]).T  # (N + m, C)
+        V = np.linalg.solve(A, E)[:N]
+        fac = (
+            np.array([c[5] for c in cands]) * step / (1.0 - step * np.einsum('nc,nc->c', E[:N], V))
+        )
+        # the published rows: attachment poses with a spread, then the normal forces (the
+        # breakpoint's own site's force left out: the step acts on it directly)
+        g_all = np.vstack([G[: 2 * a3], G[2 * a3 : 2 * a3 + n_u]])
+        w_fn = jac[0][:n_u, None] * V[self._row_dof[0][:n_u]]
+        for k in range(1, dim):
+            w_fn = w_fn + jac[k][:n_u, None] * V[self._row_dof[k][:n_u]]
+        W = np.vstack([J_pose @ V, w_fn]) * fac  # (R, C)
+        W[2 * a3 + site, np.arange(len(cands))] = 0.0
+        on = (g_all**2).sum(axis=1) > 0.0
+        r = _kinked_std(g_all[on], a_c, W[on], d_c)
+        np.maximum.at(ratio, site, r.max(axis=0))
+        return ratio
+
+    def _site_rows(self, f: Forces) -> FloatArray:
+        """Normal force, compression, friction margin ``mu fn - |f_trial|`` (0 where a site
+        has no friction limit) and tangential displacement per site (:class:`Sensitivity`)."""
+        trial = (
+            np.abs(f.f_trial[:, 0]) if f.f_trial.shape[1] == 1 else np.sqrt((f.f_trial**2).sum(1))
+        )
+        margin = (self._mu0 * f.fn - trial) * self._finite
+        return np.concatenate([f.fn, f.delta, margin, f.ut.ravel()])
 
     def _perturbed(self, j: int, s: Source, z: float, u: FloatArray) -> tuple[Model, Prepared]:
-        pair = self._models[j]
-        if pair is None:
+        mz = self._models[j]
+        if mz is None:
             assert s.input is not None
             uz = u.copy()
             uz[self.model.input_index(s.input)] += z
             return self.model, prepare(self.model, uz)
-        mz = pair[1] if z > 0.0 else pair[0]
         return mz, prepare(mz, u)
 
-    def _stds(self, sens: Sensitivity) -> Uncertainty:
-        model = self.model
-        A = len(model.attachment_names)
-        fn_std = sens.std('normal_force')
-        p_std = fn_std / model.site_area
-        return Uncertainty(
-            sens.std('translation').reshape(A, 3),
-            sens.std('rotation').reshape(A, 3),
-            fn_std,
-            p_std,
-            0.0,
-            np.zeros(model.n_sites, dtype=np.int64),
-            False,
-            self.sources.names,
-        )
-
-    def _flags(self, f: Forces, est: Estimate) -> tuple[NDArray[np.int64], bool, int]:
+    def _flags(
+        self, f: Forces, delta: list[float], est: Estimate
+    ) -> tuple[tuple[int, ...], bool, float]:
         """Per-site first-order validity at the current estimate, whether the peak pressure
-        may switch site, and the site holding it (per input: Python floats, U is small)."""
-        k = self.flag_sigmas
-        sites = [0] * self.model.n_sites
-        trial = np.sqrt((f.f_trial**2).sum(axis=1)).tolist() if f.f_trial.shape[1] > 1 else None
-        rows = zip(
-            f.delta.tolist(),
-            f.fn.tolist(),
-            trial if trial is not None else np.abs(f.f_trial[:, 0]).tolist(),
-            self._mu,
-            self._sd_delta,
-            self._sd_margin,
-            strict=True,
+        may switch site, and the peak's std [Pa] (per input: Python floats, U is small)."""
+        ft = f.f_trial
+        trial = ft.ravel().tolist() if ft.shape[1] == 1 else np.sqrt((ft**2).sum(1)).tolist()
+        # the compression within the onset's reach (its smoothing band, where the contact
+        # law itself is curved, plus k sigma), or the tangential force within k sigma of
+        # the friction bound (mu inf: no limit, never flagged)
+        sites = tuple(
+            _CONTACT if abs(d) < td else _SLIP if fi > 0.0 and abs(mu * fi - abs(tr)) < tm else kink
+            for d, fi, tr, mu, td, tm, kink in zip(
+                delta,
+                f.fn.tolist(),
+                trial,
+                self._mu,
+                self._thr_delta,
+                self._thr_margin,
+                self._kink,
+                strict=True,
+            )
         )
-        for i, (d, fn, tr, mu, sd_d, sd_m) in enumerate(rows):
-            # within the smoothing band of the onset the contact law itself is curved
-            if abs(d) < k * sd_d + self._tol:
-                sites[i] = int(FirstOrder.CONTACT_TRANSITION)
-            elif fn > 0.0 and math.isfinite(mu) and abs(mu * fn - tr) < k * sd_m:
-                sites[i] = int(FirstOrder.SLIP_TRANSITION)
+        if not sites:
+            return sites, False, 0.0
         pressure = est.pressure.tolist()
-        peak, top = False, 0
-        if len(pressure) >= 2:
-            order = sorted(range(len(pressure)), key=pressure.__getitem__)
-            top, second = order[-1], order[-2]
-            diff = self._g_pressure[top] - self._g_pressure[second]
-            gap = pressure[top] - pressure[second]
-            peak = gap < k * math.sqrt(float(diff @ diff))
-        return np.array(sites, dtype=np.int64), peak, top
+        p_top = max(pressure)
+        top = pressure.index(p_top)
+        # sites that may hold the peak under the spread: the max switches between them
+        ties = [
+            i
+            for i, (p, gap) in enumerate(zip(pressure, self._p_gap[top], strict=True))
+            if p_top - p < gap and i != top
+        ]
+        if not ties:
+            return sites, False, self._p_sd[top]
+        return sites, True, max_std([top, *ties], pressure, self._p_cov)
+
+
+def _pose_colouring(model: Model) -> list[tuple[IntArray, IntArray, IntArray]]:
+    """Greedy colouring of the attachment nodes (nodes of one attachment conflict): per
+    colour the first dofs of its nodes, the pose rows they move (rows flat as
+    ``_poses``: the translations (A, 3), then the rotations (A, 3)) and, per row, which
+    of those nodes moves it."""
+    n_att = len(model.attachment_names)
+    colour: dict[int, int] = {}
+    for ids in model.attachment_nodes:
+        used = {colour[int(n)] for n in ids if int(n) in colour}
+        for n in ids:
+            if int(n) not in colour:
+                c = next(k for k in range(len(colour) + 1) if k not in used)
+                colour[int(n)] = c
+                used.add(c)
+    out = []
+    for c in sorted(set(colour.values())):
+        nodes = [n for n, k in colour.items() if k == c]
+        rows, owner = [], []
+        for a, ids in enumerate(model.attachment_nodes):
+            hit = [nodes.index(int(n)) for n in ids if int(n) in nodes]
+            if hit:
+                for r in (*range(3 * a, 3 * a + 3), *range(3 * (n_att + a), 3 * (n_att + a) + 3)):
+                    rows.append(r)
+                    owner.append(hit[0])
+        out.append(
+            (
+                np.array(nodes, dtype=np.int64) * model.dim,
+                np.array(rows, dtype=np.int64),
+                np.array(owner, dtype=np.int64),
+            )
+        )
+    return out
+
+
+def _kinks(xs: FloatArray, dks: FloatArray) -> tuple[list[float], list[float]]:
+    keep = [(float(x), float(k)) for x, k in zip(xs[1:], dks[1:], strict=True) if x < 1e8 and k]
+    return [x for x, _ in keep], [k for _, k in keep]
+
+
+def _near(
+    kinks: tuple[list[float], list[float]], x: float, lim: float, odd: bool
+) -> list[tuple[float, float]]:
+    """The breakpoints within ``lim`` of ``x`` [m] as ``(position, slope step met going
+    there from x)``: ``kinks`` are a curve's sorted breakpoints and slope increments; an
+    odd curve's are in ``|x|``, mirrored. The slope grows past a breakpoint moving away
+    from zero and shrinks moving back."""
+    xs, dks = kinks
+    if lim <= 0.0:
+        return []
+    if not odd:
+        lo, hi = bisect_left(xs, x - lim), bisect_right(xs, x + lim)
+        return [(xs[k], dks[k] if xs[k] > x else -dks[k]) for k in range(lo, hi)]
+    ax, sign = abs(x), 1.0 if x >= 0.0 else -1.0
+    lo, hi = bisect_left(xs, ax - lim), bisect_right(xs, ax + lim)
+    out = [(sign * xs[k], dks[k] if xs[k] > ax else -dks[k]) for k in range(lo, hi)]
+    # across zero onto the other side's breakpoints (outward there)
+    out += [(-sign * xs[k], dks[k]) for k in range(bisect_right(xs, lim - ax))]
+    return out
+
+
+def _kinked_std(g: FloatArray, a: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
+    """(R, C): the std of ``y_r = g_r.z + w_rc (a_c.z - d_c)_+`` over first order's
+    ``|g_r|``, ``z ~ N(0, I)`` (per sigma), ``d >= 0``; rows ``g`` (R, n) with ``|g_r| > 0``,
+    breakpoints ``a`` (C, n), ``d`` (C,). ``g.z = beta u + eps`` with ``u = a.z ~ N(0,
+    s^2)`` and ``eps`` independent of it; the moments of ``(u - d)_+`` are those of a
+    truncated normal."""
+    s2 = (a**2).sum(axis=1)
+    s = np.sqrt(s2)
+    beta = (g @ a.T) / s2
+    t = d / s
+    pdf = np.exp(-0.5 * t * t) / math.sqrt(2.0 * math.pi)
+    sf = 0.5 * erfc(t / math.sqrt(2.0))
+    e1 = s * pdf - d * sf  # E[(u - d)_+]
+    e2 = (s2 + d * d) * sf - d * s * pdf  # E[(u - d)_+^2]
+    eu = s2 * sf  # E[u (u - d)_+]
+    g2 = (g**2).sum(axis=1)[:, None]
+    var = g2 + 2.0 * eu * beta * w + (e2 - e1 * e1) * w * w
+    return np.asarray(np.sqrt(np.maximum(var, 0.0) / g2))
+
+
+def _edges(breakpoints: FloatArray, w: float) -> list[float]:
+    """Each breakpoint's smoothing band ``[x - w, x + w]`` as sorted edges [m] (padding
+    columns dropped); odd zones between them are inside a band."""
+    return [float(x + s) for x in breakpoints if x < 1e8 for s in (-w, w)]
 
 
 def _effect_at(net: Network, s: Source, z: float) -> Network:
@@ -519,30 +847,38 @@ def _effect_at(net: Network, s: Source, z: float) -> Network:
     return net.with_effect(name, enabled=True, **params)
 
 
-def _with(eq: Equilibrium, prep: Prepared, f: Forces, q: FloatArray | None = None) -> Equilibrium:
-    return Equilibrium(eq.q if q is None else q, eq.lam, eq.history, f, 0, 0.0, prep.u, None, prep)
+def _poses(model: Model, q: FloatArray, prep: Prepared) -> FloatArray:
+    """The attachments' translation (A, 3) [m] and rotation (A, 3) [rad], flat, as
+    ``outputs.estimate`` computes them."""
+    if model.dim == 2:
+        trans, rot = _attachments_2d(model, q, prep)
+    else:
+        trans, rot = _attachments(model, q.reshape(-1, model.dim), prep)
+    return np.concatenate([trans.ravel(), rot.ravel()])
 
 
-def _friction_margin(model: Model, f: Forces) -> FloatArray:
-    """mu fn - |f_trial| per site [N] (inf without a friction limit)."""
-    trial = np.sqrt((f.f_trial**2).sum(axis=1))
-    finite = np.isfinite(model.mu)
-    return np.where(finite, np.where(finite, model.mu, 0.0) * f.fn - trial, np.inf)
-
-
-def _n_outputs(model: Model) -> int:
-    return 6 * len(model.attachment_names) + 3 * model.n_sites
-
-
-def _outputs(model: Model, prep: Prepared, q: FloatArray, eq: Equilibrium, f: Forces) -> FloatArray:
-    est = estimate(model, _with(eq, prep, f, q))
-    margin = _friction_margin(model, f)
-    return np.concatenate(
-        [
-            est.translation.ravel(),
-            est.rotation.ravel(),
-            est.normal_force,
-            f.delta,
-            np.where(np.isfinite(margin), margin, 0.0),
-        ]
-    )
+def max_std(ids: list[int], mean: list[float], cov: list[list[float]]) -> float:
+    """Std of ``max_i x_i`` over ``ids`` for jointly normal ``x`` (``mean``, ``cov``; any
+    unit), by Clark's approximation (Clark 1961, Operations Research 9(2): the max of two
+    correlated normals has exact first two moments; the max of more is taken pairwise,
+    each intermediate max treated as normal). Where one ``x_i`` clearly exceeds the
+    others this is its own std; for tied values it is narrower than either."""
+    i0 = ids[0]
+    m, v = mean[i0], cov[i0][i0]
+    c = [cov[i0][j] for j in ids]  # cov(max so far, x_j)
+    for k in range(1, len(ids)):
+        j = ids[k]
+        mj, vj, cj = mean[j], cov[j][j], c[k]
+        a2 = v + vj - 2.0 * cj
+        if a2 <= 1e-300:  # identical variables: the max is either
+            continue
+        a = math.sqrt(a2)
+        al = (m - mj) / a
+        phi = math.exp(-0.5 * al * al) / math.sqrt(2.0 * math.pi)
+        big = 0.5 * math.erfc(-al / math.sqrt(2.0))  # Phi(al)
+        small = 1.0 - big
+        m1 = m * big + mj * small + a * phi
+        m2 = (m * m + v) * big + (mj * mj + vj) * small + (m + mj) * a * phi
+        c = [cl * big + cov[j][ids[n]] * small for n, cl in enumerate(c)]
+        m, v = m1, max(m2 - m1 * m1, 0.0)
+    return math.sqrt(v)
