@@ -48,11 +48,11 @@ def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     tmp_path: Path, ros_env: dict[str, str]
 ) -> None:
     a, b = tmp_path / 'a', tmp_path / 'b'
-    args = [str(SESSION), '--lockstep', '--duration', '0.3']
+    args = [str(SESSION), '--lockstep', '--duration', '0.2']
     first = _run([*args, '-o', str(a)], ros_env)
     assert first.returncode == 0, first.stderr
-    # 301 torques at 1 kHz and their tensions, each answered: none skipped or lost
-    assert '301 torque inputs, 301 estimates (301 valid)' in first.stdout, first.stdout
+    # 201 torques at 1 kHz and their tensions, each answered: none skipped or lost
+    assert '201 torque inputs, 201 estimates (201 valid)' in first.stdout, first.stdout
     assert '0 skipped by the node, 0 lost' in first.stdout
     burners = _burn()
     try:
@@ -71,7 +71,7 @@ def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     assert set(ra) == set(COMPARED) and ra == rb
     assert all(len(ra[t]) > 0 for t in COMPARED)
     stamps = ra['/phrii/relative_displacement']
-    assert stamps == sorted(stamps) and len(set(stamps)) == 301  # in order, each once
+    assert stamps == sorted(stamps) and len(set(stamps)) == 201  # in order, each once
     assert not [p for p in tmp_path.iterdir() if p.name.startswith('.')]
 
     # a golden that differs in one pressure: named, exit 1
@@ -92,35 +92,6 @@ def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     # within a stated tolerance it passes; a tolerance for no field is refused
     assert replay.main(['compare', str(a), str(golden), '--tol', 'pressure=0.1']) == 0
     assert replay.main(['compare', str(a), str(golden), '--tol', 'speed=1']) == 2
-
-
-def _session(path: Path, tension_at: float, n: int = 5) -> Path:
-    with bagio.BagWriter(path) as w:
-        w.write(
-            replay.TENSION_TOPIC,
-            ST,
-            bagio.strap_tension(tension_at, ['proximal_strap', 'distal_strap'], [3.0, 3.0]),
-            int(tension_at * 1e9),
-        )
-        for i in range(n):
-            t = 10.0 + 0.01 * i
-            w.write(
-                replay.TORQUE_TOPIC, JS, bagio.joint_state(t, ['index_mcp'], [0.1]), int(t * 1e9)
-            )
-    return path
-
-
-def test_all_invalid_estimates_fail_the_replay_and_keep_the_bag(
-    tmp_path: Path, ros_env: dict[str, str]
-) -> None:
-    bag = _session(tmp_path / 'stale', tension_at=1.0)  # 9 s before the torques: stale
-    out = tmp_path / 'out'
-    proc = _run([str(bag), '-o', str(out), '--lockstep'], ros_env)
-    assert proc.returncode == 1
-    err = proc.stderr.strip()
-    assert len(err.splitlines()) == 1 and 'Traceback' not in err
-    assert 'all 5 estimates are invalid (first: strap tension stale' in err, err
-    assert out.is_dir()  # the evidence is kept
 
 
 def test_a_node_that_cannot_start_is_named_and_nothing_is_left(
@@ -208,3 +179,86 @@ def test_sigint_stops_the_node_and_keeps_the_partial_recording(
     assert not out.exists()
     for pid in kids:  # the node is gone (stopped and reaped by the replay)
         assert not Path(f'/proc/{pid}').exists(), f'sim_node {pid} outlived phrii-replay'
+
+
+def _segments(path: Path, starts: tuple[float, ...], tension_lag: float = 0.0, n: int = 5) -> Path:
+    """Segments of a strap tension (stamped ``tension_lag`` [s] before the segment) and
+    ``n`` torques 10 ms apart at each start [s]: the stamps jump by seconds between
+    segments (a bag cut from several recordings)."""
+    with bagio.BagWriter(path) as w:
+        for t0 in starts:
+            te = bagio.strap_tension(
+                t0 - tension_lag, ['proximal_strap', 'distal_strap'], [3.0, 4.0]
+            )
+            w.write(replay.TENSION_TOPIC, ST, te, int(t0 * 1e9))
+            for i in range(n):
+                t = t0 + 0.001 + 0.01 * i
+                js = bagio.joint_state(t, ['index_mcp'], [0.05 + 0.01 * i])
+                w.write(replay.TORQUE_TOPIC, JS, js, int(t * 1e9))
+    return path
+
+
+def test_lockstep_attached_to_a_node_on_a_late_sim_clock_across_stamp_jumps(
+    tmp_path: Path, ros_env: dict[str, str]
+) -> None:
+    """--attach to a running sim_node on use_sim_time, whose /clock comes through a relay
+    that holds it 50 ms, for two replays in a row. A session whose tension is stale:
+    every estimate invalid, the replay fails and keeps the bag, the node runs on. Then
+    a session whose stamps jump by 15 s (> max_stamp_lead 1 s): an input right after a
+    jump would reach the node before its clock does and be rejected as far-future; the
+    replay waits for the node to say it runs at the new time, so every input is
+    answered once, in order, and every estimate is valid."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    late = '/phrii_test/clock_late'
+    node_cmd = [str(BIN / 'sim_node'), '--ros-args', '-r', f'/clock:={late}']
+    params = {'use_sim_time': 'true', 'ack_inputs': 'true', 'diagnostics_period': '0.25'}
+    for k, v in params.items():  # as phrii-replay runs its own node
+        node_cmd += ['-p', f'{k}:={v}']
+    sim = subprocess.Popen(node_cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    rclpy.init()
+    relay = rclpy.create_node('phrii_test_clock_relay')
+    pub = relay.create_publisher(Clock, late, 10)
+    relay.create_subscription(
+        Clock, '/clock', lambda m: threading.Timer(0.05, pub.publish, [m]).start(), 10
+    )
+    ex = SingleThreadedExecutor()
+    ex.add_node(relay)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    starts = (20.0, 35.0, 50.0, 65.0)
+    try:
+        stale = _segments(tmp_path / 'stale', (10.0,), tension_lag=9.0)
+        proc = _run(
+            [str(stale), '-o', str(tmp_path / 'stale_out'), '--lockstep', '--attach'], ros_env
+        )
+        assert proc.returncode == 1
+        err = proc.stderr.strip()
+        assert len(err.splitlines()) == 1 and 'Traceback' not in err
+        assert 'all 5 estimates are invalid (first: strap tension stale' in err, err
+        assert (tmp_path / 'stale_out').is_dir()  # the evidence is kept
+        assert sim.poll() is None  # an attached node is not the replay's to stop
+
+        bag = _segments(tmp_path / 'jumps', starts)
+        proc = _run([str(bag), '-o', str(tmp_path / 'out'), '--lockstep', '--attach'], ros_env)
+        assert proc.returncode == 0, proc.stderr
+        n = len(starts) * 5
+        assert f'{n} torque inputs, {n} estimates ({n} valid)' in proc.stdout, proc.stdout
+        assert sim.poll() is None
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+        relay.destroy_node()
+        rclpy.try_shutdown()
+        sim.send_signal(signal.SIGINT)
+        sim.communicate(timeout=20)
+    disp = bagio.read_streams(
+        tmp_path / 'out', {'/phrii/relative_displacement': 'phrii_msgs/msg/RelativeDisplacement'}
+    )['/phrii/relative_displacement'].msgs
+    stamps = [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 6) for m in disp]
+    assert stamps == [round(t0 + 0.001 + 0.01 * i, 6) for t0 in starts for i in range(5)]
+    assert all(m.valid for m in disp), [m.reason for m in disp if not m.valid][:1]

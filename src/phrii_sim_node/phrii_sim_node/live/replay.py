@@ -5,9 +5,10 @@ The session is read with rosbags (mcap or sqlite3); messages go out in bag order
 with their recorded header stamps, and the node runs on sim time that the replay
 publishes on ``/clock`` (the newest input stamp). ``--rate`` plays at that factor of
 real time (the node skips what it cannot keep up with, and the counts are printed);
-``--lockstep`` publishes each input once the previous one is answered, so every
-input is answered once and in order and two runs give the same estimates on any
-machine under any load. ``phrii-replay compare OUT GOLDEN`` checks an output against
+``--lockstep`` publishes each input once the previous one is answered (and, after a
+stamp jump, once the node says its clock reached the input's stamp), so every input is
+answered once and in order and two runs give the same estimates on any machine under
+any load. ``phrii-replay compare OUT GOLDEN`` checks an output against
 a golden bag within stated tolerances. The node runs in its own process, which never
 outlives the replay; the output bag is written under a temporary name beside the
 output and renamed when complete, and an existing path is never overwritten.
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import functools
 import os
 import shutil
 import signal
@@ -47,6 +49,8 @@ OUTPUTS = {
 }
 INPUTS = {TORQUE_TOPIC: 'sensor_msgs/msg/JointState', TENSION_TOPIC: 'phrii_msgs/msg/StrapTension'}
 ACK_TOPIC = '/phrii/input_ack'  # the node's answer to a strap tension (ack_inputs)
+CLOCK_ACK_TOPIC = '/phrii/clock_ack'  # its clock after each /clock, and max_stamp_lead
+ACK_TOPICS = (ACK_TOPIC, CLOCK_ACK_TOPIC)
 ANSWER_TIMEOUT = 30.0  # [s] lockstep: longest wait for one answer before giving up
 # warm-up probes are stamped 1 ns after 0 s: their answers are told apart and not recorded
 PROBE_NS = 1
@@ -184,6 +188,9 @@ class _Recorder:
         self.answers: list[int] = []  # displacement stamps [ns], in arrival order
         self.acks: list[int] = []  # strap tension stamps [ns] answered, in arrival order
         self.probed = {'torque': False, 'tension': False}
+        self.node_clock = -1  # [ns] the node clock in its last clock answer
+        self.clock_acks = 0
+        self.lead = 0.0  # [s] the node's max_stamp_lead, as it last said
         self.valid = 0
         self.first_reason = ''
         self.summary: dict[str, str] = {}  # the last periodic diagnostics
@@ -200,7 +207,8 @@ class _Recorder:
             )
         from std_msgs.msg import Header
 
-        node.create_subscription(Header, ACK_TOPIC, self._on_ack, QoSProfile(depth=1000))
+        for topic, cb in ((ACK_TOPIC, self._on_ack), (CLOCK_ACK_TOPIC, self._on_clock_ack)):
+            node.create_subscription(Header, topic, cb, QoSProfile(depth=1000))
 
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         def cb(data: bytes) -> None:
@@ -214,6 +222,17 @@ class _Recorder:
             if stamp != PROBE_NS:
                 self.acks.append(stamp)
             self.cond.notify_all()
+
+    def _on_clock_ack(self, msg: Any) -> None:
+        with self.cond:
+            self.node_clock = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+            with contextlib.suppress(ValueError):
+                self.lead = float(msg.frame_id)
+            self.clock_acks += 1
+            self.cond.notify_all()
+
+    def more_clock_acks(self, seen: int) -> bool:
+        return self.clock_acks > seen
 
     def _on_output(self, topic: str, data: bytes) -> None:
         header_first = topic != '/phrii/pressure_markers'
@@ -348,10 +367,36 @@ def replay(
         spinner = threading.Thread(target=spin, daemon=True)
         spinner.start()
         now = [0]
+        synced = [-1]  # [ns] the latest clock the node is known to run at (lockstep)
 
         def clock(stamp_ns: int) -> None:
             now[0] = max(now[0], stamp_ns)
             clock_pub.publish(Clock(clock=_to_time(now[0])))
+
+        def sync_clock(stamp_ns: int, what: str) -> None:
+            """Lockstep: /clock to ``stamp_ns``; if that is ahead of the clock the node is
+            known to run at by more than half its max_stamp_lead (a stamp jump), wait until
+            the node says it runs at the new time, sending it again (/clock and an input are
+            two topics, which may arrive in either order): the input is then never taken as
+            stamped implausibly far ahead of the node clock."""
+            with rec.cond:
+                seen = rec.clock_acks
+            clock(stamp_ns)
+            with rec.cond:
+                if now[0] - synced[0] <= rec.lead * 5e8:  # half the lead: a margin
+                    return
+            deadline = time.monotonic() + ANSWER_TIMEOUT
+            while True:
+                rec.wait(functools.partial(rec.more_clock_acks, seen), 0.5, child, what)
+                with rec.cond:
+                    if rec.node_clock == now[0]:
+                        synced[0] = now[0]
+                        return
+                    seen = rec.clock_acks
+                if time.monotonic() > deadline:
+                    msg = f'timed out after {ANSWER_TIMEOUT:g} s {what} (use_sim_time:=true?)'
+                    raise ConfigError(msg)
+                clock_pub.publish(Clock(clock=_to_time(now[0])))
 
         def must(cond: Callable[[], bool], timeout: float, what: str) -> None:
             if not rec.wait(cond, timeout, child, what):
@@ -362,7 +407,7 @@ def replay(
             lambda: (
                 all(p.get_subscription_count() > 0 for p in pubs.values())
                 and all(node.count_publishers(t) > 0 for t in OUTPUTS)
-                and (not lockstep or node.count_publishers(ACK_TOPIC) > 0)
+                and (not lockstep or all(node.count_publishers(t) > 0 for t in ACK_TOPICS))
             ),
             60.0,
             'waiting for the live node to match the replay topics'
@@ -379,7 +424,7 @@ def replay(
         if lockstep:
             for i, (_, topic, data) in enumerate(items):
                 stamp = _stamp_ns(data)
-                clock(stamp)
+                sync_clock(stamp, f'waiting for the node clock to reach input {i} ({topic})')
                 answers = rec.answers if topic == TORQUE_TOPIC else rec.acks
                 with rec.cond:
                     n = len(answers)
@@ -601,7 +646,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         '--attach',
         action='store_true',
-        help='use a running sim_node (use_sim_time:=true; with --lockstep also ack_inputs:=true)',
+        help='use a running sim_node (use_sim_time:=true; with --lockstep also ack_inputs:=true; '
+        'it keeps the stamps it took: a second bag must be stamped after the first)',
     )
     ap.add_argument('--storage', default='mcap', choices=['mcap', 'sqlite3'])
     ap.add_argument(

@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -117,7 +118,8 @@ PARAMS: dict[str, tuple[Any, str, tuple[Any, Any] | None]] = {
     'tension_std': (0.0, 'standard deviation of each strap tension input [N]', (0.0, 100.0)),
     'ack_inputs': (
         False,
-        'publish each strap tension input taken on /phrii/input_ack (phrii-replay --lockstep)',
+        'publish each strap tension input taken on /phrii/input_ack and the node clock after '
+        'each /clock on /phrii/clock_ack (phrii-replay --lockstep)',
         None,
     ),
 }
@@ -217,6 +219,12 @@ class SimNode(Node):
         self.pub_ack = (
             self.create_publisher(Header, 'phrii/input_ack', out_qos) if p['ack_inputs'] else None
         )
+        if p['ack_inputs']:
+            # and each /clock message with the node clock once it came (stamp) and
+            # max_stamp_lead (frame_id, [s]): the replay publishes an input stamped ahead
+            # of the clock by more than that only once the node runs at the input's time
+            self.pub_clock_ack = self.create_publisher(Header, 'phrii/clock_ack', out_qos)
+            self.create_subscription(ClockMsg, '/clock', self._ack_clock, QoSProfile(depth=10))
 
         # One thread. Each torque callback first takes every torque and tension message
         # already waiting in the subscriptions (tensions are applied), and of the torques
@@ -363,6 +371,12 @@ class SimNode(Node):
         if reason:
             self._warn_throttled(f'strap tension rejected: {reason}')
             self._problem_diagnostic(reason)
+
+    def _ack_clock(self, _msg: ClockMsg) -> None:
+        # rclpy's time source has its own /clock subscription, which may take the message
+        # after this one: the replay then sends the clock again
+        lead = repr(self.live.config.max_stamp_lead)
+        self.pub_clock_ack.publish(Header(stamp=self.get_clock().now().to_msg(), frame_id=lead))
 
     # ------------------------------------------------------------ outputs
 
