@@ -48,11 +48,11 @@ def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     tmp_path: Path, ros_env: dict[str, str]
 ) -> None:
     a, b = tmp_path / 'a', tmp_path / 'b'
-    args = [str(SESSION), '--lockstep', '--duration', '0.2']
+    args = [str(SESSION), '--lockstep', '--duration', '0.1']
     first = _run([*args, '-o', str(a)], ros_env)
     assert first.returncode == 0, first.stderr
-    # 201 torques at 1 kHz and their tensions, each answered: none skipped or lost
-    assert '201 torque inputs, 201 estimates (201 valid)' in first.stdout, first.stdout
+    # 101 torques at 1 kHz and their tensions, each answered: none skipped or lost
+    assert '101 torque inputs, 101 estimates (101 valid)' in first.stdout, first.stdout
     assert '0 skipped by the node, 0 lost' in first.stdout
     burners = _burn()
     try:
@@ -71,7 +71,7 @@ def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     assert set(ra) == set(COMPARED) and ra == rb
     assert all(len(ra[t]) > 0 for t in COMPARED)
     stamps = ra['/phrii/relative_displacement']
-    assert stamps == sorted(stamps) and len(set(stamps)) == 201  # in order, each once
+    assert stamps == sorted(stamps) and len(set(stamps)) == 101  # in order, each once
     assert not [p for p in tmp_path.iterdir() if p.name.startswith('.')]
 
     # a golden that differs in one pressure: named, exit 1

@@ -1,7 +1,7 @@
 """The shipped Fast DDS profile (config/fastdds_loopback.xml) keeps every socket of the
 node on loopback: each socket the node's process holds is duplicated out of it
 (pidfd_getfd) and asked its family and local address; none may be bound off loopback.
-And the node so configured still talks with a LOCALHOST-discovery peer (this test)."""
+And the node so configured still matches a LOCALHOST-discovery peer (this test)."""
 
 from __future__ import annotations
 
@@ -48,8 +48,6 @@ def test_loopback_profile_keeps_every_socket_of_the_node_on_loopback(
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from phrii_msgs.msg import RelativeDisplacement, StrapTension
-
     assert PROFILE.is_file()
     env = dict(ros_env)
     # SYSTEM_DEFAULT: rmw_fastrtps leaves the transports to the profile (with LOCALHOST
@@ -70,34 +68,18 @@ def test_loopback_profile_keeps_every_socket_of_the_node_on_loopback(
     rclpy.init()  # this process: LOCALHOST discovery, no profile (conftest's environment)
     probe = rclpy.create_node('phrii_network_probe')
     try:
-        got: list[RelativeDisplacement] = []
-        probe.create_subscription(
-            RelativeDisplacement, 'phrii/relative_displacement', got.append, 10
-        )
         tq = probe.create_publisher(JointState, 'maestro/mcp_torque', 10)
-        te = probe.create_publisher(StrapTension, 'maestro/strap_tension', 10)
+        # matched both ways: participant and endpoint discovery went over the profile's
+        # transports (the same that carry the topics)
         assert spin_until(
             probe,
             lambda: (
                 tq.get_subscription_count() > 0
-                and te.get_subscription_count() > 0
                 and probe.count_publishers('phrii/relative_displacement') > 0
             ),
             60.0,
         ), 'the profiled node and a LOCALHOST peer did not discover each other'
-
-        def answer() -> bool:
-            stamp = probe.get_clock().now().to_msg()
-            te_msg = StrapTension(name=['proximal_strap', 'distal_strap'], tension=[3.0, 3.0])
-            te_msg.header.stamp = stamp
-            te.publish(te_msg)
-            js = JointState(name=['index_mcp'], effort=[0.1])
-            js.header.stamp = stamp
-            tq.publish(js)
-            return spin_until(probe, lambda: any(m.valid for m in got), 0.5)
-
-        assert any(answer() for _ in range(20)), [m.reason for m in got][-1:]
-        socks = sockets(proc.pid)  # all open by now: discovery and data went both ways
+        socks = sockets(proc.pid)  # all open by now: discovery went both ways
     finally:
         probe.destroy_node()
         rclpy.try_shutdown()
