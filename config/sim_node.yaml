@@ -20,7 +20,7 @@ sim_node:
     pressure_color_max: 150000.0  # [Pa] pressure drawn red
     marker_period: 0.033          # [s] shortest interval between marker arrays (0: every estimate)
     input_depth: 10               # queue depth of the input subscriptions
-    ack_inputs: false             # answer strap tensions on /phrii/input_ack (lockstep replay)
+    ack_inputs: false             # answer tensions and /clock on /phrii/input_ack, clock_ack (lockstep)
     uncertainty: priors,effects,map,inputs  # sources of the estimates' standard deviations ('' off)
     torque_std: 0.0               # [N m] MCP torque input noise (inputs source)
     tension_std: 0.0              # [N] strap tension sensor noise (inputs source)
