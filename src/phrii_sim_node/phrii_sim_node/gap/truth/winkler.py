@@ -310,9 +310,14 @@ class WinklerTruth:
         return out
 
     def _root(self, x0: FloatArray, args: tuple[float, float, float | None]) -> FloatArray | None:
-        sol = root(self.residual, x0, args=args, method='hybr', tol=1e-12)
-        if sol.success and float(np.max(np.abs(sol.fun))) < 1e-7:
-            return np.asarray(sol.x, dtype=float)
+        """An equilibrium near ``x0``, judged by its residual alone: with a whole plate
+        sliding (slip at fastening, seeds 253, 453, 653) the tangential Jacobian is nearly
+        singular, and hybr reaches 3e-13 yet reports no progress; Levenberg-Marquardt
+        is tried when hybr does not get there."""
+        for method in ('hybr', 'lm'):
+            sol = root(self.residual, x0, args=args, method=method, tol=1e-12)
+            if float(np.max(np.abs(sol.fun))) < 1e-7:
+                return np.asarray(sol.x, dtype=float)
         return None
 
     def _solve(self, torque: float, pretension: float, dt: float | None) -> FloatArray:
