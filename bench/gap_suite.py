@@ -6,8 +6,13 @@ Prints one row per session and the counts (false positives, right names, wrong n
 
     .venv/bin/python bench/gap_suite.py [--nulls 5] [--base 100] [--protocol short]
         [--parallel 2] [--only null|effects] [--json OUT.json]
+    .venv/bin/python bench/gap_suite.py --rescore OUT.json [OUT2.json ...]
 
 ``--base`` offsets every seed, so a reviewer can run sessions this project never saw.
+``--rescore`` applies the current naming rule (``workflow.apply_gates``) to the round-1
+statistics kept in suite JSON files, without fitting: a rule change scored offline. (Later
+rounds and the held-out side of the ambiguity test need the fits: a rival within
+``AMBIGUITY_BIC`` counts as ambiguous there.)
 """
 
 from __future__ import annotations
@@ -101,6 +106,10 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
                     'heldout_evidence_with_discrepancy',
                     'null_gain_with_discrepancy_se',
                     'share_of_misfit',
+                    'share_beyond_discrepancy',
+                    'misfit_p',
+                    'chi2_statistics',
+                    'profile_rises',
                     'heldout_gain_se',
                     'discrepancy_scale',
                     'at_bound',
@@ -108,12 +117,73 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
                     'bootstrap_inclusion',
                     'not_named_because',
                     'params',
+                    'qualifies',
                 )
             }
             for c in rep['candidates']
         ],
         'free_priors': rep.get('free_priors'),
     }
+
+
+def rescore(paths: list[str]) -> int:
+    """Round 1 of each kept suite row judged again by the current rule."""
+    import numpy as np
+    from phrii_sim_node.gap.fit import Fit
+    from phrii_sim_node.gap.workflow import AMBIGUITY_BIC, BIC_MARGIN, Candidate, apply_gates
+
+    rows = [r for p in paths for r in json.loads(Path(p).read_text())]
+    counts: dict[str, int] = {}
+    print('| truth | hidden | seed | verdict (round 1) | named | best: why not |')
+    print('|---|---|---|---|---|---|')
+    for r in rows:
+        if 'error' in r:
+            continue
+        cands = []
+        for c in r['candidates']:
+            if c['round'] != 1 or c['tempered_evidence'] is None:
+                continue
+            failed = 'fit failed' in c['not_named_because']
+            fit = Fit((c['effect'],), [], {}, 0.0, 1, 1, np.zeros(3), np.zeros((3, 0)), np.zeros(0))
+            fit.failed = failed
+            k = Candidate(c['effect'], fit, c['delta_bic'], c['heldout_gain_se'], False)
+            k.evidence, k.share = c['tempered_evidence'], c['share_of_misfit']
+            k.share_disc = c.get('share_beyond_discrepancy') or 0.0
+            k.heldout_evidence_disc = c['heldout_evidence_with_discrepancy']
+            k.discrepancy_scale, k.inclusion = c['discrepancy_scale'], c['bootstrap_inclusion']
+            k.misfit_p, k.at_bound = c.get('misfit_p', 0.0), c['at_bound']
+            k.open_profile = c['open_profile']
+            cands.append(k)
+        cands.sort(key=lambda c: -c.evidence)
+        apply_gates(cands)
+        good = [c for c in cands if c.qualifies]
+        name = good[0].effect if good else None
+        amb = bool(good) and any(
+            c is not good[0]
+            and c.evidence > BIC_MARGIN
+            and good[0].evidence - c.evidence < AMBIGUITY_BIC
+            for c in cands
+        )
+        hidden = r['hidden']
+        verdict = (
+            'ambiguous'
+            if amb
+            else 'right'
+            if name == hidden
+            else 'wrong'
+            if name
+            else 'ok'
+            if hidden == 'none'
+            else 'missed'
+        )
+        key = f'{r["engine"]} {"null" if hidden == "none" else "effect"} {verdict}'
+        counts[key] = counts.get(key, 0) + 1
+        why = '; '.join(cands[0].reasons) if cands and not name else ''
+        print(f'| {r["engine"]} | {hidden} | {r["seed"]} | {verdict} | {name or "-"} | {why} |')
+    print()
+    for k in sorted(counts):
+        print(f'{k}: {counts[k]}')
+    return 0
 
 
 def main() -> int:
@@ -126,7 +196,10 @@ def main() -> int:
     ap.add_argument('--json')
     ap.add_argument('--keep', help='keep the sessions here (and re-use those kept)')
     ap.add_argument('--jobs', type=int, default=1, help='--jobs of each run')
+    ap.add_argument('--rescore', nargs='+', help='re-apply the rule to these suite JSONs')
     args = ap.parse_args()
+    if args.rescore:
+        return rescore(args.rescore)
     global KEEP, JOBS
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs

@@ -125,16 +125,29 @@ def test_candidate_at_off_scores_like_the_baseline(tmp_path: Path) -> None:
     assert catalogue.MAGNITUDE['co_contraction_thickening'].off == 0.0
 
 
-# mismatched sessions through the whole workflow (the suite's other sessions: bench)
+# mismatched sessions through the whole workflow (the suite's other sessions: bench).
+# Series compliance on subject 552 was missed before (its profile was called open from a
+# linear prediction below the optimum, and strap elasticity, which only absorbs misfit,
+# set the lead); slip on another subject was named before and is kept for PHRII_GAP_SLOW
 CASES = [
     ('core', 'none', 101, []),
     ('winkler', 'none', 203, []),
-    ('core', 'interface_slip', 153, ['--param', 'interface_slip.mu=0.25']),
+    ('core', 'series_compliance', 552, []),
+    pytest.param(
+        'core',
+        'interface_slip',
+        153,
+        ['--param', 'interface_slip.mu=0.25'],
+        marks=pytest.mark.gap_slow,
+        id='core-interface_slip',
+    ),
 ]
 
 
 @pytest.mark.parametrize(
-    ('engine', 'effect', 'seed', 'given'), CASES, ids=[f'{c[0]}-{c[1]}' for c in CASES]
+    ('engine', 'effect', 'seed', 'given'),
+    CASES,
+    ids=[f'{c[0]}-{c[1]}' if isinstance(c, tuple) else None for c in CASES],
 )
 def test_mismatched_session_outcome(
     tmp_path: Path, engine: str, effect: str, seed: int, given: list[str]
@@ -149,27 +162,39 @@ def test_mismatched_session_outcome(
             mf = rep['model_form_error']
             assert mf['where'] and mf['heldout_rmse'] > 1.0
     else:
-        # on another subject, slip (a signature no smooth discrepancy and no other effect
-        # takes up) is named with its friction coefficient; the baseline misfits, so the
-        # share and lead gates applied
+        # on another subject the hidden effect is named; the baseline misfits, so the share
+        # and lead gates applied, and its profile closes on both sides
         assert named(rep) == [effect], [
             (c['effect'], c['not_named_because']) for c in rep['candidates']
         ]
         first = {c['effect']: c for c in rep['candidates'] if c['round'] == 1}
         assert first[effect]['discrepancy_scale'] > 0.0
+        rises = first[effect]['profile_rises']
+        assert rises and all(max(v) >= 3.84 for k, v in rises.items() if ':' not in k)
         truth = rep['_hidden']['effects'][effect]
+        # slip's friction coefficient within 25%; a series compliance seen through the
+        # shipped network (other thicknesses and curves) within 50% (it came out soft)
+        rel = 0.25 if effect == 'interface_slip' else 0.5
         for p, v in rep['selected'][0]['params'].items():
-            assert v == pytest.approx(truth[p], rel=0.25), p
+            assert v == pytest.approx(truth[p], rel=rel), p
 
 
-def _cand(effect: str, evidence: float, share: float, scale: float) -> Any:
+def _cand(
+    effect: str,
+    evidence: float,
+    share: float,
+    scale: float,
+    heldout: float = 5.0,
+    share_disc: float = 0.0,
+) -> Any:
     """A scored candidate that passes every gate but the ones under test."""
     from phrii_sim_node.gap.fit import Fit
     from phrii_sim_node.gap.workflow import Candidate
 
     fit = Fit((effect,), [], {}, 0.0, 100, 1, np.zeros(3), np.zeros((3, 0)), np.zeros(0))
     c = Candidate(effect, fit, -evidence, 3.0, False, evidence=evidence, share=share)
-    c.discrepancy_scale, c.heldout_evidence_disc, c.inclusion, c.misfit_p = scale, 5.0, 1.0, 0.0
+    c.discrepancy_scale, c.heldout_evidence_disc, c.inclusion, c.misfit_p = scale, heldout, 1.0, 0.0
+    c.share_disc = share_disc
     return c
 
 
@@ -191,3 +216,32 @@ def test_rule_under_model_form_error() -> None:
     at_noise = [_cand('a', 1000.0, SHARE - 0.05, 0.0), _cand('b', 900.0, 0.5, 0.0)]
     apply_gates(at_noise)
     assert at_noise[0].qualifies and at_noise[1].qualifies  # the ambiguity rule decides
+
+
+def test_partial_share_and_rivals() -> None:
+    """A partial explanation is named when it removes most of what model + discrepancy
+    leave and predicts held-out blocks beyond it strongly (relaxation on subject 554:
+    0.72, 0.77, 187), not when it only absorbs in-sample misfit (strap on null 301: 0.74,
+    0.19, 11). A runner-up that does not beat model + discrepancy held out sets no lead
+    (series compliance on 552: 1983 against strap's 856, held out -49)."""
+    from phrii_sim_node.gap.workflow import HELDOUT_PART, SHARE_DISC, SHARE_PART, apply_gates
+
+    part = [_cand('a', 374.0, 0.72, 1.0, 187.0, 0.77)]
+    apply_gates(part)
+    assert part[0].qualifies, part[0].reasons
+    absorbs = [_cand('a', 442.0, 0.74, 1.0, 11.3, 0.19)]
+    apply_gates(absorbs)
+    assert not absorbs[0].qualifies and 'of the misfit' in absorbs[0].reasons[0]
+    for sh, sd, ho in ((SHARE_PART - 0.01, 0.9, 500.0), (0.7, SHARE_DISC - 0.01, 500.0)):
+        c = [_cand('a', 1000.0, sh, 1.0, ho, sd)]
+        apply_gates(c)
+        assert not c[0].qualifies, (sh, sd, ho)
+    c = [_cand('a', 1000.0, 0.7, 1.0, HELDOUT_PART - 1.0, 0.9)]
+    apply_gates(c)
+    assert not c[0].qualifies
+    rivals = [_cand('a', 1983.0, 0.93, 1.0, 127.0), _cand('b', 856.0, 0.84, 1.0, -48.8)]
+    apply_gates(rivals)
+    assert rivals[0].qualifies, rivals[0].reasons
+    rivals = [_cand('a', 1983.0, 0.93, 1.0, 127.0), _cand('b', 856.0, 0.84, 1.0, 1.0)]
+    apply_gates(rivals)
+    assert not rivals[0].qualifies and 'x the next' in rivals[0].reasons[0]

@@ -143,6 +143,15 @@ def share_of_misfit(base: Fit, cand: Fit) -> float:
     return float((base.chi2 - cand.chi2) / excess)
 
 
+def share_beyond(st: dict[str, float]) -> float:
+    """Share of the misfit left by the current model + discrepancy that the candidate +
+    discrepancy removes (``st``: the chi-squares of :attr:`workflow.Candidate.stats`).
+    The discrepancy takes up the smooth part of a model-form error, which no candidate
+    should be credited with; an effect's signature is beyond it."""
+    excess = max(st['base_chi2_disc'] - (st['n_res'] - st['base_k']), 1e-9)
+    return float((st['base_chi2_disc'] - st['chi2_disc']) / excess)
+
+
 def heldout_evidence(cv_null: FloatArray, cv_cand: FloatArray, extra_k: int) -> float:
     """Held-out chi-square drop of the candidate against the null, tempered by the
     candidate's own held-out dispersion (mean square, at least 1), minus the BIC price of

@@ -52,7 +52,13 @@ PROFILE_CHI2 = 3.84  # tempered chi-square rise that closes a profile (95%, one 
 # under model-form error (calibrated on the mismatched suite, seeds 100-255 and 300-455;
 # docs/gap.md)
 SHARE = 0.8  # least share of the current model's excess chi-square the candidate removes
-LEAD = 2.5  # least ratio of its tempered evidence to the runner-up's
+LEAD = 2.5  # least ratio of its tempered evidence to the runner-up's (a rival: a candidate
+# that beats model + discrepancy held out)
+# ... or a partial explanation that is strongly predictive beyond the discrepancy
+# (calibrated on seeds 100-655, run again with these statistics; docs/gap.md)
+SHARE_PART = 0.6  # least share of the bare misfit
+SHARE_DISC = 0.5  # least share of the misfit left by model + discrepancy
+HELDOUT_PART = 100.0  # least held-out evidence over model + discrepancy
 SEED = 20130  # the block bootstrap's generator (results repeat run to run)
 
 
@@ -81,10 +87,16 @@ class Candidate:
     discrepancy_scale: float = 0.0
     inclusion: float | None = None  # block-bootstrap inclusion (judged candidates only)
     share: float = 0.0  # share of the current model's excess chi-square it explains
+    share_disc: float = 0.0  # the same beyond the discrepancy (both sides with it)
     heldout_evidence: float = 0.0  # tempered held-out chi-square drop over the null
     heldout_evidence_disc: float = 0.0  # the same, candidate + discrepancy over the null
     null_gain_disc_se: float = 0.0  # held-out gain, both with discrepancy, block errors
     misfit_p: float = 0.0  # the current model's misfit p-value
+    # raw statistics, kept so that a change of the rule can be re-scored offline from a
+    # report: chi-squares in-sample and held out, of the current model (``base_``) and of
+    # the candidate, bare and with the discrepancy at the candidate's scale (``_disc``)
+    stats: dict[str, float] = field(default_factory=dict)
+    profile: dict[str, list[float]] = field(default_factory=dict)  # tempered rises per side
     at_bound: list[str] = field(default_factory=list)
     open_profile: list[str] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)  # why it is not named
@@ -408,16 +420,31 @@ PROFILE_GRID = (0.25, 0.5, 1.0)
 
 
 def profile_open(
-    net: Network, sessions: list[Session], f: Fit, effect: str, phi: float
+    net: Network,
+    sessions: list[Session],
+    f: Fit,
+    effect: str,
+    phi: float,
+    rises: dict[str, list[float]] | None = None,
 ) -> list[str]:
     """The effect's parameters whose profile stays within PROFILE_CHI2 (tempered by
     ``phi``) of the fit all the way to a search bound: the model on a coarse grid towards
     each bound (:data:`PROFILE_GRID`, stopping where it rises), the other parameters and
-    the calibration re-fitted by one Gauss-Newton step. A point whose model needs the
-    core's slow settling counts as a rise (the model is far from the data there): the
-    bounds alone took 120 s each on a 136 s session."""
+    the calibration re-fitted by one Gauss-Newton step and the model run there. The
+    profile's value is taken as the lower chi-square of the point before and after that
+    step, both achievable with the parameter held, so an upper bound on the profile. (The
+    step's linear prediction alone is no bound: on a series compliance hidden in another
+    subject (seed 552) it predicted chi-squares below the optimum itself, -52 tempered
+    units, where the model run after the step rose by 86-436, and the profile was called
+    open.) A point whose model needs the core's slow settling counts as a rise (the model
+    is far from the data there): the bounds alone took 120 s each on a 136 s session.
+    ``rises`` (when given) receives the tempered rises, per parameter and side
+    ('param@lower'), and the linear predictions ('param@lower:linear')."""
     obj = Objective(net, sessions, f.params, f.effects)
     obj.fallbacks = False
+    n_p = len(f.params)
+    lo = np.array([p.to_x(p.lower) for p in f.params])
+    hi = np.array([p.to_x(p.upper) for p in f.params])
     out = []
     for j, p in enumerate(f.params):
         if p.effect != effect:
@@ -425,13 +452,24 @@ def profile_open(
         others = [i for i in range(f.jac.shape[1]) if i != j]
         for bound in (p.lower, p.upper):
             closed = False
+            key = f'{p.name.split(".", 1)[1]}@{"lower" if bound == p.lower else "upper"}'
             for frac in PROFILE_GRID:
                 x = f.x.copy()
                 x[j] = f.x[j] + frac * (p.to_x(bound) - f.x[j])
                 z = obj(x)
                 step, *_ = np.linalg.lstsq(f.jac[:, others], -z, rcond=None)
                 r = z + f.jac[:, others] @ step
-                if (float(r @ r) - f.chi2) / phi >= PROFILE_CHI2:
+                # the step's parameter part (the calibration is re-solved in every run)
+                x2 = x.copy()
+                x2[[i for i in others if i < n_p]] += step[: n_p - 1]
+                x2 = np.clip(x2, lo, hi)
+                x2[j] = x[j]
+                z2 = obj(x2)
+                rise = (min(float(z @ z), float(z2 @ z2)) - f.chi2) / phi
+                if rises is not None:
+                    rises.setdefault(key, []).append(rise)
+                    rises.setdefault(key + ':linear', []).append((float(r @ r) - f.chi2) / phi)
+                if rise >= PROFILE_CHI2:
                     closed = True
                     break
             if not closed:
@@ -463,15 +501,29 @@ def judge(
     cand.share = disc.share_of_misfit(current, f)
     blocks = disc.blocks_of(sessions)
     # the null is the current model plus the discrepancy; the candidate goes without it
-    _, cv_null, _ = disc.with_discrepancy(current, sessions, cand.discrepancy_scale)
+    z_null, cv_null, _ = disc.with_discrepancy(current, sessions, cand.discrepancy_scale)
     cand.null_gain_se = disc.block_gain_se(cv_null, f.cv_z, blocks)
     cand.heldout_evidence = disc.heldout_evidence(cv_null, f.cv_z, f.k - current.k)
     # the same comparison with the discrepancy on both sides: what the effect adds that a
     # smooth, small model-form error cannot
-    _, cv_both, _ = disc.with_discrepancy(f, sessions, cand.discrepancy_scale)
+    z_both, cv_both, _ = disc.with_discrepancy(f, sessions, cand.discrepancy_scale)
     cand.heldout_evidence_disc = disc.heldout_evidence(cv_null, cv_both, f.k - current.k)
     cand.null_gain_disc_se = disc.block_gain_se(cv_null, cv_both, blocks)
     cand.misfit_p = misfit_p
+    cand.stats = {
+        'n_res': float(f.n_res),
+        'k': float(f.k),
+        'base_k': float(current.k),
+        'chi2': f.chi2,
+        'base_chi2': current.chi2,
+        'chi2_disc': float(z_both @ z_both),
+        'base_chi2_disc': float(z_null @ z_null),
+        'heldout_chi2': float(f.cv_z @ f.cv_z),
+        'base_heldout_chi2': float(current.cv_z @ current.cv_z),
+        'heldout_chi2_disc': float(cv_both @ cv_both),
+        'base_heldout_chi2_disc': float(cv_null @ cv_null),
+    }
+    cand.share_disc = disc.share_beyond(cand.stats)
     if cand.evidence <= BIC_MARGIN:
         return cand
     rep = param_report(f)
@@ -479,7 +531,7 @@ def judge(
         k.split('.', 1)[1] for k, v in rep.items() if k.startswith(effect + '.') and v['at_bound']
     ]
     cand.inclusion = disc.inclusion(current, f, blocks, BIC_MARGIN, rng)
-    cand.open_profile = profile_open(net, sessions, f, effect, phi)
+    cand.open_profile = profile_open(net, sessions, f, effect, phi, cand.profile)
     return cand
 
 
@@ -507,15 +559,37 @@ def apply_gates(cands: list[Candidate]) -> None:
         if c.discrepancy_scale > 0.0:
             # under model-form error every flexible candidate absorbs some misfit: the
             # named one must explain most of it and lead the others clearly
-            if c.share < SHARE:
-                c.reasons.append(f'explains {c.share:.0%} of the misfit < {SHARE:.0%}')
-            others = [o.evidence for o in scored[:i] + scored[i + 1 :]]
+            if not share_ok(c.share, c.share_disc, c.heldout_evidence_disc):
+                c.reasons.append(
+                    f'explains {c.share:.0%} of the misfit < {SHARE:.0%} (and not >= '
+                    f'{SHARE_PART:.0%}, {SHARE_DISC:.0%} beyond the discrepancy, held-out '
+                    f'evidence >= {HELDOUT_PART:g}: {c.share_disc:.0%}, '
+                    f'{c.heldout_evidence_disc:.0f})'
+                )
+            # a runner-up that does not beat model + discrepancy held out only absorbs
+            # misfit in-sample: it is no rival explanation (seed 552: strap elasticity,
+            # 856 against series compliance's 1983, held out -49 against 127)
+            others = [
+                o.evidence for o in scored[:i] + scored[i + 1 :] if o.heldout_evidence_disc > 0.0
+            ]
             runner = max(others, default=0.0)
             if c.evidence < LEAD * max(runner, BIC_MARGIN):
                 c.reasons.append(
                     f'tempered evidence {c.evidence:.0f} < {LEAD:g} x the next ({runner:.0f})'
                 )
         c.qualifies = not c.reasons
+
+
+def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
+    """The share gate under model-form error: most of the misfit explained (:data:`SHARE`),
+    or a partial explanation (:data:`SHARE_PART`) that also removes most of what model +
+    discrepancy leave (:data:`SHARE_DISC`) and predicts held-out blocks beyond the
+    discrepancy strongly (:data:`HELDOUT_PART`). Relaxation hidden on another subject
+    (seed 554) explained 72% of the bare misfit, 77% beyond the discrepancy, held-out
+    evidence 187; the closest null, strap elasticity on seed 301: 74%, 19%, 11."""
+    if share >= SHARE:
+        return True
+    return share >= SHARE_PART and share_disc >= SHARE_DISC and heldout_disc >= HELDOUT_PART
 
 
 def _score_job(args: tuple[Fit, str, Fit, float, int]) -> Candidate:
@@ -665,9 +739,10 @@ def sensitivity(
     prefix: tuple[str, ...] = ()
     for e in names:
         effects = (*prefix, e) if e in res.selected else (*res.selected, e)
-        src = next(
-            (c.fit for r in res.rounds for c in r.candidates if c.fit.effects == effects), res.final
+        first = next(
+            (c for r in res.rounds for c in r.candidates if c.fit.effects == effects), None
         )
+        src = first.fit if first else res.final
         f = fit_variant(net, sessions, effects, src.values, None, opts.max_nfev, WIDEN)
         ref = next(
             (r.base for r in res.rounds if any(c.fit.effects == effects for c in r.candidates)),
@@ -678,7 +753,8 @@ def sensitivity(
         ev = disc.tempered_evidence(ref_w, f)
         share = disc.share_of_misfit(ref_w, f)
         mfe = disc.scale_of(disc.dispersion(f.chi2, f.n_res, f.k)) > 0.0
-        still = bool(ev > BIC_MARGIN and (not mfe or share >= SHARE))
+        part = (first.share_disc, first.heldout_evidence_disc) if first else (0.0, 0.0)
+        still = bool(ev > BIC_MARGIN and (not mfe or share_ok(share, *part)))
         out['effects'][e] = {
             'delta_bic_widened': dbic,
             'tempered_evidence_widened': ev,
