@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import cdr
 from .errors import BagError
 
 FloatArray = NDArray[np.float64]
@@ -108,13 +109,12 @@ def _stamp(msg: Any, recv_ns: int) -> float:
     return recv_ns * 1e-9
 
 
-def read_streams(
-    path: str | Path, topics: dict[str, str | tuple[str, ...]], optional: Iterable[str] = ()
-) -> dict[str, Stream]:
-    """Read ``topics`` ({topic: expected msgtype(s)}) from a bag; one BagError per problem."""
+def _read_raw(
+    p: Path, topics: dict[str, str | tuple[str, ...]], optional: Iterable[str]
+) -> tuple[Any, list[Any], dict[str, list[tuple[int, bytes]]]]:
+    """(typestore, chosen connections, {topic: [(receive time [ns], bytes)]})."""
     from rosbags.rosbag2 import Reader
 
-    p = Path(path)
     if not p.exists():
         msg = f'bag {p} does not exist'
         raise BagError(msg)
@@ -145,21 +145,84 @@ def read_streams(
     except Exception as err:  # rosbags raises many kinds on corrupt or truncated files
         msg = f'Could not read bag {p}: {type(err).__name__}: {err}'
         raise BagError(msg) from err
+    return ts, chosen, raw
+
+
+def _decode(p: Path, ts: Any, conn: Any, i: int, data: bytes) -> Any:
+    try:
+        return ts.deserialize_cdr(data, conn.msgtype)
+    except Exception as err:
+        msg = f'bag {p}: message {i} on {conn.topic} does not decode as {conn.msgtype}: {err}'
+        raise BagError(msg) from err
+
+
+def read_streams(
+    path: str | Path, topics: dict[str, str | tuple[str, ...]], optional: Iterable[str] = ()
+) -> dict[str, Stream]:
+    """Read ``topics`` ({topic: expected msgtype(s)}) from a bag; one BagError per problem."""
+    p = Path(path)
+    ts, chosen, raw = _read_raw(p, topics, optional)
     out: dict[str, Stream] = {}
     for conn in chosen:
         items = raw[conn.topic]
-        msgs = []
-        for i, (_, data) in enumerate(items):
-            try:
-                msgs.append(ts.deserialize_cdr(data, conn.msgtype))
-            except Exception as err:
-                msg = (
-                    f'bag {p}: message {i} on {conn.topic} does not decode as {conn.msgtype}: {err}'
-                )
-                raise BagError(msg) from err
+        msgs = [_decode(p, ts, conn, i, data) for i, (_, data) in enumerate(items)]
         recv = np.array([t for t, _ in items], dtype=float) * 1e-9
         stamp = np.array([_stamp(m, t) for m, (t, _) in zip(msgs, items, strict=True)], dtype=float)
         out[conn.topic] = Stream(conn.topic, conn.msgtype, stamp, recv, msgs)
+    return out
+
+
+@dataclass
+class Table:
+    """Messages of one topic decoded into arrays: ``groups`` of one layout each (see
+    :mod:`cdr`), ``n`` messages, ``recv`` (n,) receive times [s], ``stamp`` (n,) header
+    stamps (receive time for a type without a header) [s]."""
+
+    topic: str
+    msgtype: str
+    n: int
+    recv: FloatArray
+    stamp: FloatArray
+    groups: list[cdr.Group] = field(repr=False)
+
+    def column(self, path: str) -> FloatArray:
+        """(n,) the scalar ``path`` of every message, as float."""
+        out = np.empty(self.n)
+        for g in self.groups:
+            out[g.index] = g.num[path]
+        return out
+
+
+def read_tables(
+    path: str | Path,
+    topics: dict[str, str | tuple[str, ...]],
+    optional: Iterable[str] = (),
+    per_message: bool = False,
+) -> dict[str, Table]:
+    """Like :func:`read_streams`, into arrays: decoded in bulk where a topic's layouts
+    repeat, else (or with ``per_message``) message by message with rosbags, with the
+    same values and the same errors."""
+    p = Path(path)
+    ts, chosen, raw = _read_raw(p, topics, optional)
+    out: dict[str, Table] = {}
+    for conn in chosen:
+        items = raw[conn.topic]
+        datas = [d for _, d in items]
+        try:
+            if per_message:
+                raise cdr.Unsupported(conn.msgtype)
+            groups = cdr.decode_bulk(datas, conn.msgtype, ts.fielddefs)
+        except cdr.Unsupported:
+            groups = [
+                cdr.group_of(_decode(p, ts, conn, i, d), i, conn.msgtype, ts.fielddefs)
+                for i, d in enumerate(datas)
+            ]
+        recv = np.array([t for t, _ in items], dtype=float) * 1e-9
+        tab = Table(conn.topic, conn.msgtype, len(items), recv, recv, groups)
+        if groups and 'header.stamp.sec' in groups[0].num:
+            # the same arithmetic as _stamp, so the same float
+            tab.stamp = tab.column('header.stamp.sec') + 1e-9 * tab.column('header.stamp.nanosec')
+        out[conn.topic] = tab
     return out
 
 

@@ -8,6 +8,7 @@ sessions in and out of rosbag2 files (the bag contract in :mod:`bagio`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from numpy.typing import NDArray
 
 from ..core.errors import ConfigError
 from . import bags as bagio
+from . import cdr
 from .errors import BagError
 
 FloatArray = NDArray[np.float64]
@@ -208,8 +210,10 @@ def read_session(
     mocap: bool = False,
     torque_topic: str = TORQUE_TOPIC,
     tension_topic: str = TENSION_TOPIC,
+    per_message: bool = False,
 ) -> Session:
-    """Read a session bag into arrays (header stamps; out-of-order stamps are an error)."""
+    """Read a session bag into arrays (header stamps; out-of-order stamps are an error).
+    Decoded in bulk (``per_message``: with rosbags one by one, the same arrays)."""
     topics: dict[str, str | tuple[str, ...]] = {
         torque_topic: 'sensor_msgs/msg/JointState',
         tension_topic: 'phrii_msgs/msg/StrapTension',
@@ -217,59 +221,60 @@ def read_session(
     if mocap:
         topics[HAND_TOPIC] = 'geometry_msgs/msg/PoseStamped'
         topics[ATTACHMENT_TOPIC] = 'geometry_msgs/msg/PoseStamped'
-    st = bagio.read_streams(path, topics)
-    tq_s = st[torque_topic]
-    torque = []
-    for i, m in enumerate(tq_s.msgs):
-        names = list(m.name)
+    st = bagio.read_tables(path, topics, per_message=per_message)
+
+    def first_bad(tab: bagio.Table, bad: Callable[[cdr.Group], str | None]) -> None:
+        """Raise for the lowest-numbered message of a group that ``bad`` describes."""
+        found = [(int(g.index.min()), why) for g in tab.groups if (why := bad(g)) is not None]
+        if found:
+            i, why = min(found)
+            msg = f'bag {path}: {tab.topic} message {i} {why}'
+            raise BagError(msg)
+
+    def torque_bad(g: cdr.Group) -> str | None:
+        names = list(g.text['name'])
         if joint not in names:
-            msg = f'bag {path}: {torque_topic} message {i} has no joint "{joint}" (has {names})'
-            raise BagError(msg)
-        if len(m.effort) != len(names):
-            msg = (
-                f'bag {path}: {torque_topic} message {i} has {len(names)} names '
-                f'but {len(m.effort)} efforts'
-            )
-            raise BagError(msg)
-        torque.append(float(m.effort[names.index(joint)]))
+            return f'has no joint "{joint}" (has {names})'
+        if g.num['effort'].shape[1] != len(names):
+            return f'has {len(names)} names but {g.num["effort"].shape[1]} efforts'
+        return None
+
+    tq_s = st[torque_topic]
+    first_bad(tq_s, torque_bad)
+    torque = np.empty(tq_s.n)
+    for g in tq_s.groups:
+        torque[g.index] = g.num['effort'][:, list(g.text['name']).index(joint)]
     te_s = st[tension_topic]
-    if not te_s.msgs:
+    if not te_s.n:
         msg = f'bag {path}: {tension_topic} has no messages'
         raise BagError(msg)
-    strap_names = tuple(te_s.msgs[0].name)
-    for i, m in enumerate(te_s.msgs):  # one strap set throughout: rows of one table
-        if tuple(m.name) != strap_names or len(m.tension) != len(strap_names):
-            msg = (
-                f'bag {path}: {tension_topic} message {i} has straps {list(m.name)} and '
-                f'{len(m.tension)} tensions; message 0 has {list(strap_names)}'
+    strap_names = next(tuple(g.text['name']) for g in te_s.groups if 0 in g.index)
+
+    def tension_bad(g: cdr.Group) -> str | None:  # one strap set throughout: rows of one table
+        names, n_te = tuple(g.text['name']), g.num['tension'].shape[1]
+        if names != strap_names or n_te != len(strap_names):
+            return (
+                f'has straps {list(names)} and {n_te} tensions; message 0 has {list(strap_names)}'
             )
-            raise BagError(msg)
-    tension = np.array([[float(x) for x in m.tension] for m in te_s.msgs])
+        return None
+
+    first_bad(te_s, tension_bad)
+    tension = np.empty((te_s.n, len(strap_names)))
+    for g in te_s.groups:
+        tension[g.index] = g.num['tension']
     for name, s_ in ((torque_topic, tq_s), (tension_topic, te_s)):
         if np.any(np.diff(s_.stamp) < 0):
             k = int(np.argmax(np.diff(s_.stamp) < 0))
             msg = f'bag {path}: header stamps on {name} go backwards at message {k + 1}'
             raise BagError(msg)
-    sched = Schedule(tq_s.stamp, np.asarray(torque), te_s.stamp, tension, strap_names)
+    sched = Schedule(tq_s.stamp, torque, te_s.stamp, tension, strap_names)
     sess = Session(sched)
     if mocap:
 
-        def poses(s_: bagio.Stream) -> Mocap:
-            pos = np.array(
-                [[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in s_.msgs]
-            )
-            q = np.array(
-                [
-                    [
-                        m.pose.orientation.x,
-                        m.pose.orientation.y,
-                        m.pose.orientation.z,
-                        m.pose.orientation.w,
-                    ]
-                    for m in s_.msgs
-                ]
-            )
-            return Mocap(s_.stamp, pos.reshape(-1, 3), q.reshape(-1, 4))
+        def poses(s_: bagio.Table) -> Mocap:
+            pos = np.stack([s_.column(f'pose.position.{c}') for c in 'xyz'], axis=1)
+            q = np.stack([s_.column(f'pose.orientation.{c}') for c in 'xyzw'], axis=1)
+            return Mocap(s_.stamp, pos, q)
 
         sess.hand = poses(st[HAND_TOPIC])
         sess.attachment = poses(st[ATTACHMENT_TOPIC])
