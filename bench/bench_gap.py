@@ -4,12 +4,17 @@ protocol of issue 13 written from a mismatched truth (a Winkler-foundation plate
 of another subject, nothing hidden; SYNTHETIC, in a temporary directory).
 
     .venv/bin/python bench/bench_gap.py [--jobs 2] [--only bundled|full] [--seed 12]
+        [--bag PATH]  (a session already written, e.g. the full one kept for before/after)
+
+Also times the session read alone, and prints the load average around each run (the
+machine is shared: compare before/after only from the same, interleaved run).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -44,8 +49,19 @@ def warm_run(bag: Path) -> tuple[float, int, float]:
     return float(np.median(times)), p.n, float(p.mocap_t[-1] - p.mocap_t[0])
 
 
+def read_time(bag: Path) -> float:
+    """Wall time [s] of reading and checking the session bag (io and gap/data)."""
+    from phrii_sim_node.gap.data import read_measured
+
+    t0 = time.perf_counter()
+    read_measured(bag)
+    return time.perf_counter() - t0
+
+
 def bench(label: str, bag: Path, jobs: int) -> None:
     one, n, duration = warm_run(bag)
+    read = read_time(bag)
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -56,7 +72,9 @@ def bench(label: str, bag: Path, jobs: int) -> None:
         rep = json.loads((Path(d) / 'report.json').read_text())
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     found = [s['effect'] for s in rep['selected']] or rep['ambiguous_effects'] or ['-']
+    load1 = os.getloadavg()[0]
     print(f'{label}: {duration:.1f} s session, {n} points; one warm model run {one:.3f} s')
+    print(f'  read {read:.2f} s; load {load0:.1f} -> {load1:.1f}')
     print(
         f'  phrii-gap run --jobs {jobs}: {total:.1f} s wall, {cpu:.1f} s CPU '
         f'(= {total / one:.0f} warm model runs; {total / duration:.2f} s per session-second)'
@@ -69,7 +87,11 @@ def main() -> None:
     ap.add_argument('--jobs', type=int, default=2)
     ap.add_argument('--only', choices=('bundled', 'full'))
     ap.add_argument('--seed', type=int, default=12, help='subject and noise of the full session')
+    ap.add_argument('--bag', type=Path, help='bench this session bag (instead of writing one)')
     args = ap.parse_args()
+    if args.bag is not None:
+        bench(f'session {args.bag}', args.bag, args.jobs)
+        return
     if args.only != 'full':
         bench('bundled session', BAG, args.jobs)
     if args.only != 'bundled':
