@@ -14,8 +14,6 @@ a rotation offset, the marker frame's origin (two terms) and its offset from the
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,7 +34,6 @@ N_CAL = 6  # calibration terms per session
 FOLDS = 5
 BLOCK = 6  # consecutive points per cross-validation block
 PENALTY = 1.0e3  # residual (in noise units) returned when a solve fails
-DIFF_STEP = 1e-4  # relative step of the forward-difference Jacobian
 
 
 @dataclass(frozen=True)
@@ -216,96 +213,6 @@ class Objective:
         return np.concatenate(zs)
 
 
-def fd_steps(x: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
-    """Forward-difference steps as least_squares takes them with ``diff_step`` (scipy
-    1.17 '2-point': ``DIFF_STEP * x``, sqrt(eps) max(1, |x|) where that vanishes, turned
-    away from a bound it would cross, or up to the bound), exactly representable."""
-    sign = np.where(x >= 0, 1.0, -1.0)
-    h = DIFF_STEP * sign * np.abs(x)
-    h = np.where((x + h) - x == 0, math.sqrt(np.finfo(float).eps) * sign * np.maximum(1, abs(x)), h)
-    lower, upper = x - lo, hi - x
-    crosses = (x + h < lo) | (x + h > hi)
-    fitting = np.abs(h) <= np.maximum(lower, upper)
-    h = np.where(crosses & fitting, -h, h)
-    h = np.where(~fitting & (upper >= lower), upper, h)
-    h = np.where(~fitting & (upper < lower), -lower, h)
-    return (x + h) - x
-
-
-def shared_map(fn: Callable[[int], FloatArray], n: int, workers: int) -> list[FloatArray]:
-    """``[fn(0), ..., fn(n - 1)]`` with the items dealt over ``workers`` processes, forked
-    at this call (so each starts from this process's state: the runners' warm starts);
-    the items of a child that fails are done here."""
-    # this process takes the smallest share: it also makes the caller's own evaluations
-    deal = [list(range(k, n, workers)) for k in range(max(workers, 1))][::-1]
-    ctx = mp.get_context('fork')
-    kids = []
-    for js in deal[1:]:
-        if not js:
-            continue
-        mine, theirs = ctx.Pipe(duplex=False)
-
-        def child(conn: Any = theirs, js: list[int] = js) -> None:
-            try:
-                conn.send([fn(j) for j in js])
-            finally:
-                conn.close()
-
-        proc = ctx.Process(target=child, daemon=True)
-        proc.start()
-        theirs.close()
-        kids.append((js, mine, proc))
-    out: list[FloatArray] = [np.zeros(0)] * n
-    for j in deal[0]:
-        out[j] = fn(j)
-    for js, conn, proc in kids:
-        try:
-            got = conn.recv()
-        except (EOFError, OSError):
-            got = [fn(j) for j in js]
-        proc.join()
-        for j, v in zip(js, got, strict=True):
-            out[j] = v
-    return out
-
-
-def parallel_jacobian(
-    obj: Objective, lo: FloatArray, hi: FloatArray, workers: int
-) -> Callable[[FloatArray], FloatArray]:
-    """least_squares' forward-difference Jacobian (the same steps, :func:`fd_steps`) with
-    its columns shared over ``workers`` processes (:func:`shared_map`): a relaxing
-    model's fit was the critical path of a session's run while the other process idled."""
-
-    def jac(x: FloatArray) -> FloatArray:
-        z0 = obj(x)  # the last evaluation (least_squares asks at an accepted point): re-used
-        h = fd_steps(x, lo, hi)
-        runs = obj.runs
-
-        def column(j: int) -> FloatArray:
-            xp = x.copy()
-            xp[j] += h[j]
-            return np.asarray((obj(xp) - z0) / h[j])
-
-        cols = shared_map(column, len(x), workers)
-        obj.runs = runs + len(x)  # the children's runs too
-        return np.column_stack(cols)
-
-    return jac
-
-
-def shared_costs(obj: Objective, xs: list[FloatArray], workers: int = 1) -> list[float]:
-    """Sum of squared residuals at each of ``xs``, shared over ``workers`` processes."""
-    runs = obj.runs
-
-    def cost(i: int) -> FloatArray:
-        z = obj(xs[i])
-        return np.array([z @ z])
-
-    out = [float(c[0]) for c in shared_map(cost, len(xs), workers)]
-    obj.runs = runs + len(xs)
-    return out
-
-
 def fit(
     net: Network,
     sessions: list[Session],
@@ -314,24 +221,21 @@ def fit(
     start: dict[str, float],
     max_nfev: int = 12,
     tight: bool = False,
-    jac_workers: int = 1,
 ) -> Fit:
     """Bounded least squares from ``start`` (values by Param.name); ``tight``: to
     convergence (relative cost change 1e-8), for the baseline that every candidate is
-    compared with; ``jac_workers`` processes share the Jacobian's columns."""
+    compared with."""
     obj = Objective(net, sessions, params, effects)
     lo = np.array([p.to_x(p.lower) for p in params])
     hi = np.array([p.to_x(p.upper) for p in params])
     x0 = np.clip(np.array([p.to_x(start[p.name]) for p in params]), lo + 1e-9, hi - 1e-9)
     if params:
-        jac: Any = '2-point' if jac_workers <= 1 else parallel_jacobian(obj, lo, hi, jac_workers)
         res = least_squares(
             obj,
             x0,
-            jac=jac,
             bounds=(lo, hi),
             x_scale='jac',
-            diff_step=DIFF_STEP,
+            diff_step=1e-4,
             ftol=1e-8 if tight else 1e-4,
             xtol=1e-8 if tight else 1e-5,
             gtol=1e-6,

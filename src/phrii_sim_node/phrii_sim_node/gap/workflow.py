@@ -36,7 +36,6 @@ from .fit import (
     fit,
     param_report,
     prior_params,
-    shared_costs,
 )
 from .runner import CHANNELS
 
@@ -255,10 +254,8 @@ def _start_values(
     effects: tuple[str, ...],
     base: dict[str, float],
     new: str | None,
-    workers: int = 1,
 ) -> dict[str, float]:
-    """Current values for known parameters; the new effect's best start on a grid (its
-    runs shared over ``workers`` processes)."""
+    """Current values for known parameters; the new effect's best start on a grid."""
     start = {p.name: base.get(p.name, p.nominal) for p in params}
     if new is None:
         return start
@@ -269,16 +266,17 @@ def _start_values(
     # a start whose run needs the core's slow settling (about 1 s a solve) is a poor start:
     # it is skipped, not settled (19 of 46 s of a 'steps' run went there)
     obj.fallbacks = False
-    trials = []
+    best, best_cost = start, math.inf
     for prior_start in (start, nominal):
         for combo in catalogue.starts(new):
             trial = dict(prior_start)
             trial.update({f'{new}.{k}': v for k, v in combo.items()})
-            trials.append(trial)
-    xs = [np.array([p.to_x(t[p.name]) for p in params]) for t in trials]
-    cost = np.nan_to_num(shared_costs(obj, xs, workers), nan=math.inf)
-    best = int(np.argmin(cost))  # the first of equal costs, as in order
-    return trials[best] if cost[best] < math.inf else start
+            x = np.array([p.to_x(trial[p.name]) for p in params])
+            z = obj(x)
+            cost = float(z @ z)
+            if cost < best_cost:
+                best, best_cost = trial, cost
+    return best
 
 
 def params_for(net: Network, effects: tuple[str, ...], widen: float = 1.0) -> list[Param]:
@@ -298,18 +296,15 @@ def fit_variant(
     max_nfev: int,
     widen: float = 1.0,
     tight: bool = False,
-    jac_workers: int = 1,
 ) -> Fit:
     params = params_for(net, effects, widen)
-    start = _start_values(net, sessions, params, effects, base, new, jac_workers)
-    return fit(net, sessions, params, effects, start, max_nfev, tight, jac_workers)
+    start = _start_values(net, sessions, params, effects, base, new)
+    return fit(net, sessions, params, effects, start, max_nfev, tight)
 
 
 def _fit_job(args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
     effects, base, new, nfev = args
-    # the relaxing fit is the critical path: its Jacobian is shared with the other process
-    jw = _STATE['jobs'] if 'viscoelastic_relaxation' in effects else 1
-    return fit_variant(_STATE['net'], _STATE['sessions'], effects, base, new, nfev, jac_workers=jw)
+    return fit_variant(_STATE['net'], _STATE['sessions'], effects, base, new, nfev)
 
 
 def fit_many(
@@ -324,7 +319,7 @@ def fit_many(
     # a relaxing model is solved at 5x the instants (8757 against 1813 on a 136 s session):
     # those fits start first, so that the others fill the other process meanwhile
     order = sorted(range(len(jobs)), key=lambda i: 'viscoelastic_relaxation' not in jobs[i][0])
-    _STATE['net'], _STATE['sessions'], _STATE['jobs'] = net, sessions, n_jobs
+    _STATE['net'], _STATE['sessions'] = net, sessions
     try:
         with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context('fork')) as pool:
             done = list(pool.map(_fit_job, [jobs[i] for i in order]))
@@ -558,9 +553,7 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
     """Run the whole workflow on measured sessions (see the module docstring)."""
     opts = opts or Options()
     rng = np.random.default_rng(SEED)
-    baseline = fit_variant(
-        net, sessions, (), {}, None, opts.converge_nfev, tight=True, jac_workers=opts.jobs
-    )
+    baseline = fit_variant(net, sessions, (), {}, None, opts.converge_nfev, tight=True)
     dof = max(baseline.n_res - baseline.k, 1)
     gap_p = float(stats.chi2.sf(baseline.chi2, dof))
     current = baseline
@@ -656,16 +649,7 @@ def sensitivity(
     """Refit the baseline and the leading candidates with priors widened by WIDEN, judge
     them by the same evidence and share gates, and say whether the outcome would change."""
     names = list(dict.fromkeys([*res.selected, *res.ambiguous]))
-    base_w = fit_variant(
-        net,
-        sessions,
-        (),
-        res.baseline.values,
-        None,
-        opts.baseline_nfev,
-        WIDEN,
-        jac_workers=opts.jobs,
-    )
+    base_w = fit_variant(net, sessions, (), res.baseline.values, None, opts.baseline_nfev, WIDEN)
     dof_w = max(base_w.n_res - base_w.k, 1)
     misfit_w = float(stats.chi2.sf(base_w.chi2, dof_w))
     out: dict[str, Any] = {
@@ -684,9 +668,7 @@ def sensitivity(
         src = next(
             (c.fit for r in res.rounds for c in r.candidates if c.fit.effects == effects), res.final
         )
-        f = fit_variant(
-            net, sessions, effects, src.values, None, opts.max_nfev, WIDEN, jac_workers=opts.jobs
-        )
+        f = fit_variant(net, sessions, effects, src.values, None, opts.max_nfev, WIDEN)
         ref = next(
             (r.base for r in res.rounds if any(c.fit.effects == effects for c in r.candidates)),
             res.baseline,
