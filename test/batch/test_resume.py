@@ -73,9 +73,10 @@ def dask_cli_cluster(tmp_path: Path) -> Iterator[str]:
             c.wait_for_workers(2, timeout=60)
         yield address
     finally:
+        # workers first, while their scheduler is there to take their goodbye (all at once,
+        # a worker waits ~10 s for a scheduler that is gone)
         for p in procs[::-1]:
             p.terminate()
-        for p in procs:
             try:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
