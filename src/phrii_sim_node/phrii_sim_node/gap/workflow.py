@@ -432,7 +432,8 @@ def profile_open(
     each bound (:data:`PROFILE_GRID`, stopping where it rises), the other parameters and
     the calibration re-fitted by one Gauss-Newton step and the model run there. The
     profile's value is taken as the lower chi-square of the point before and after that
-    step, both achievable with the parameter held, so an upper bound on the profile. (The
+    step, both achievable with the parameter held, so an upper bound on the profile; the
+    step is run only where the point before it rises, the only case it can change. (The
     step's linear prediction alone is no bound: on a series compliance hidden in another
     subject (seed 552) it predicted chi-squares below the optimum itself, -52 tempered
     units, where the model run after the step rose by 86-436, and the profile was called
@@ -459,13 +460,16 @@ def profile_open(
                 z = obj(x)
                 step, *_ = np.linalg.lstsq(f.jac[:, others], -z, rcond=None)
                 r = z + f.jac[:, others] @ step
-                # the step's parameter part (the calibration is re-solved in every run)
-                x2 = x.copy()
-                x2[[i for i in others if i < n_p]] += step[: n_p - 1]
-                x2 = np.clip(x2, lo, hi)
-                x2[j] = x[j]
-                z2 = obj(x2)
-                rise = (min(float(z @ z), float(z2 @ z2)) - f.chi2) / phi
+                rise = (float(z @ z) - f.chi2) / phi
+                if rise >= PROFILE_CHI2:
+                    # only a rise can be undone by the step: otherwise the lower of the
+                    # two is below the threshold whatever the model gives after it
+                    x2 = x.copy()  # the step's parameter part (calibration re-solved)
+                    x2[[i for i in others if i < n_p]] += step[: n_p - 1]
+                    x2 = np.clip(x2, lo, hi)
+                    x2[j] = x[j]
+                    z2 = obj(x2)
+                    rise = min(rise, (float(z2 @ z2) - f.chi2) / phi)
                 if rises is not None:
                     rises.setdefault(key, []).append(rise)
                     rises.setdefault(key + ':linear', []).append((float(r @ r) - f.chi2) / phi)
