@@ -53,7 +53,7 @@ def case(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     prot = tmp / 'extension_8n.yaml'
     prot.write_text(extension_protocol())
     bag1, hidden = synth(tmp, [STIFF], 2, [*TRUTH, *NOISE], str(prot), name='first')
-    first = run([bag1], tmp / 'out1')
+    first = run([bag1], tmp / 'out1', ('--no-sensitivity', '--jobs', '2'))  # the pool path
     # the test (not the workflow) keeps the truth, to simulate the same hand again
     truth = tmp / 'kept' / 'TRUTH.yaml'
     truth.parent.mkdir()
