@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .fit import BLOCK, FOLDS, Fit, Session, folds_of
+from .fit import FOLDS, Fit, Session, folds_of
 
 FloatArray = NDArray[np.float64]
 
@@ -100,17 +100,6 @@ def with_discrepancy(
         cv[te] = f.z[te] + jac[te] @ dk
     share = float(np.sqrt(np.mean((bd @ d[-nd:]) ** 2)))
     return z_full, cv, share
-
-
-def blocks_of(sessions: list[Session]) -> NDArray[np.int64]:
-    """Block index of each residual (BLOCK consecutive points, numbered over sessions)."""
-    out = []
-    b = 0
-    for s in sessions:
-        blocks = np.arange(s.points.n) // BLOCK + b
-        b = int(blocks[-1]) + 1
-        out.append(np.repeat(blocks, 3))
-    return np.concatenate(out)
 
 
 def block_gain_se(cv_a: FloatArray, cv_b: FloatArray, blocks: NDArray[np.int64]) -> float:

@@ -294,15 +294,20 @@ def finish(obj: Objective, x: FloatArray, jac_x: FloatArray | None = None) -> Fi
     return out
 
 
-def folds_of(sessions: list[Session]) -> NDArray[np.int64]:
-    """Fold of each residual: blocks of consecutive points, dealt round-robin."""
+def blocks_of(sessions: list[Session]) -> NDArray[np.int64]:
+    """Block index of each residual (BLOCK consecutive points, numbered over sessions)."""
     out = []
     b = 0
     for s in sessions:
         blocks = np.arange(s.points.n) // BLOCK + b
         b = int(blocks[-1]) + 1
-        out.append(np.repeat(blocks % FOLDS, 3))
+        out.append(np.repeat(blocks, 3))
     return np.concatenate(out)
+
+
+def folds_of(sessions: list[Session]) -> NDArray[np.int64]:
+    """Fold of each residual: its block (:func:`blocks_of`), dealt round-robin."""
+    return blocks_of(sessions) % FOLDS
 
 
 def cv_residuals(f: Fit, sessions: list[Session]) -> FloatArray:

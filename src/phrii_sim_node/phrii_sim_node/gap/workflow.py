@@ -31,6 +31,7 @@ from .fit import (
     Objective,
     Param,
     Session,
+    blocks_of,
     effect_params,
     finish,
     fit,
@@ -503,7 +504,7 @@ def judge(
     cand.evidence = disc.tempered_evidence(current, f)
     cand.discrepancy_scale = disc.scale_of(phi)
     cand.share = disc.share_of_misfit(current, f)
-    blocks = disc.blocks_of(sessions)
+    blocks = blocks_of(sessions)
     # the null is the current model plus the discrepancy; the candidate goes without it
     z_null, cv_null, _ = disc.with_discrepancy(current, sessions, cand.discrepancy_scale)
     cand.null_gain_se = disc.block_gain_se(cv_null, f.cv_z, blocks)
@@ -673,7 +674,7 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
             )
             break
         best = good[0]
-        blocks = disc.blocks_of(sessions)
+        blocks = blocks_of(sessions)
         # a rival need not pass every gate: one that fits the data about as well but fails
         # a plausibility gate (an open profile, say) still makes naming the best a guess
         rivals = [
