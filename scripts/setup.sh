@@ -28,19 +28,32 @@ if [ ! -x "$VENV/bin/python" ]; then
   fi
 fi
 mkdir -p "$STAMPS"
-PIP=("$VENV/bin/python" -m pip --disable-pip-version-check -q)
+# uv resolves and downloads in parallel (pip took 44 s of a fresh set-up, uv about 8 s);
+# pip stays the fall-back where uv cannot be installed.
+UV_VERSION=0.9.30
+if [ ! -x "$VENV/bin/uv" ] || [ "$("$VENV/bin/uv" --version 2>/dev/null | cut -d' ' -f2)" != "$UV_VERSION" ]; then
+  "$VENV/bin/python" -m pip --disable-pip-version-check -q install "uv==$UV_VERSION" 2>/dev/null \
+    || say "uv $UV_VERSION not installable: using pip"
+fi
+if [ -x "$VENV/bin/uv" ]; then
+  INSTALL=("$VENV/bin/uv" pip install --quiet --python "$VENV/bin/python")
+  REINSTALL=--reinstall
+else
+  INSTALL=("$VENV/bin/python" -m pip --disable-pip-version-check -q install)
+  REINSTALL=--force-reinstall
+fi
 
 h=$(digest "$ROOT/requirements.txt")
 if stale requirements "$h"; then
   say 'installing pinned requirements'
-  "${PIP[@]}" install -r "$ROOT/requirements.txt"
+  "${INSTALL[@]}" -r "$ROOT/requirements.txt"
   echo "$h" > "$STAMPS/requirements"
 fi
 
 h=$(digest "$ROOT"/src/phrii_msgs/msg/*.msg "$ROOT"/src/phrii_msgs/{CMakeLists.txt,package.xml,pyproject.toml})
 if stale phrii_msgs "$h" || ! "$VENV/bin/python" -c 'import phrii_msgs.msg' 2>/dev/null; then
   say 'building phrii_msgs with rosidl'
-  "${PIP[@]}" install --no-build-isolation --no-deps --force-reinstall "$ROOT/src/phrii_msgs"
+  "${INSTALL[@]}" --no-build-isolation --no-deps "$REINSTALL" "$ROOT/src/phrii_msgs"
   echo "$h" > "$STAMPS/phrii_msgs"
 fi
 
@@ -53,7 +66,7 @@ for pkg in phrii_sim_node phrii_indentation; do
       -o -type f -print | LC_ALL=C sort | xargs sha256sum | sha256sum | cut -d' ' -f1)
   if stale "$pkg" "$h" || [ ! -e "$VENV/share/ament_index/resource_index/packages/$pkg" ]; then
     say "installing $pkg"
-    "${PIP[@]}" install --no-build-isolation --no-deps --force-reinstall "$d"
+    "${INSTALL[@]}" --no-build-isolation --no-deps "$REINSTALL" "$d"
     rm -rf "$d/build" "$d"/*.egg-info
     echo "$h" > "$STAMPS/$pkg"
   fi
