@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .backend import compiled_module
+from .errors import SolverError
 from .model import (
     FORCE_SMOOTHING_N,
     FRICTION_BLEND,
@@ -176,11 +177,10 @@ def layout(model: Model, max_step: float) -> Layout:
     return out
 
 
-def newton(*args: Any) -> tuple[FloatArray, FloatArray, Forces, int, float] | None:
+def newton(*args: Any) -> tuple[FloatArray, FloatArray, Forces, int, float]:
     """Solve in C from (q, lam) (the arguments of :func:`_solve`): (q, lam, forces,
-    iterations, residual), or None unless it converged (the caller re-runs in Python)."""
-    done = _solve(*args)
-    return None if done is None else done[0]
+    iterations, residual); :class:`SolverError` saying why unless it converged."""
+    return _solve(*args)[0]
 
 
 @dataclass(frozen=True)
@@ -199,15 +199,12 @@ class Finished:
 
 def newton_finished(
     model: Model, prep: Prepared, *rest: Any
-) -> tuple[FloatArray, FloatArray, Forces, int, float, Finished] | None:
+) -> tuple[FloatArray, FloatArray, Forces, int, float, Finished]:
     """A static :func:`newton` solve (the arguments of :func:`_solve`, with no dynamics)
-    followed by ``finish`` in C; None unless it converged."""
+    followed by ``finish`` in C; :class:`SolverError` unless it converged."""
     assert _c is not None and rest[5] is None  # (q, lam, slip, relax, factor, dyn, ...)
     max_step = rest[-1]
-    done = _solve(model, prep, *rest)
-    if done is None:
-        return None
-    res, inp, tail = done
+    res, inp, tail = _solve(model, prep, *rest)
     lay = layout(model, max_step)
     aints, astat = _attachment_layout(model)
     U, A, NS = lay.U, len(model.attachment_names), len(model.strap_names)
@@ -258,7 +255,7 @@ def _solve(
     tol: float,
     max_iter: int,
     max_step: float,
-) -> tuple[tuple[FloatArray, FloatArray, Forces, int, float], FloatArray, FloatArray] | None:
+) -> tuple[tuple[FloatArray, FloatArray, Forces, int, float], FloatArray, FloatArray]:
     """:func:`newton`, and the input buffer and the per-site and tension outputs."""
     assert _c is not None
     lay = layout(model, max_step)
@@ -280,9 +277,19 @@ def _solve(
         lay.ints, lay.stat, inp, q, lam, F, K, C, site, tension, tol, max_iter
     )
     if status != 0:
-        return None
+        raise SolverError(_FAILED[status].format(max_iter=max_iter, rmax=rmax))
     forces = _forces(out, N, U, kd, dyn is not None)
     return (q, lam, forces, int(it), float(rmax)), inp, out[N + 2 * N * N :]
+
+
+#: the C Newton's status codes (1-4), in the reference Newton's words
+_FAILED = {
+    1: 'steady-state Newton did not converge in {max_iter} iterations (residual {rmax:.3e} N)',
+    2: 'steady-state Newton: singular Jacobian; the attachment is not held in some '
+    'direction (lost contact everywhere, or a free node)',
+    3: 'steady-state Newton: non-finite step (singular Jacobian)',
+    4: 'steady-state Newton diverged (non-finite residual)',
+}
 
 
 def _inputs(

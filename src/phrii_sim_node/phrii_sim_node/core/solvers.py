@@ -414,22 +414,17 @@ def _newton(
     M = model.mass
     if model.backend is Backend.COMPILED:
         args = (model, prep, q, lam, hist.slip, hist.relax, factor, dyn, tol, max_iter, MAX_STEP_M)
+        # the same Newton as below, in C; SolverError saying why unless it converged
         if dyn is None and model.dim == 2:
             # static 2D: the history update and the outputs are done in C as well
-            fin = kernel_newton_finished(*args)
-            if fin is not None:
-                q, lam, f, it, rmax, out = fin
-                return Equilibrium(
-                    q, lam, History(out.slip, out.relax), f, it, rmax, prep.u, None, prep, out
-                )
-        else:
-            done = kernel_newton(*args)
-            if done is not None:
-                q, lam, f, it, rmax = done
-                hist_new = _update_history(model, f, hist, factor)
-                vel = None if dyn is None else (q - dyn[0]) / dyn[2]
-                return Equilibrium(q, lam, hist_new, f, it, rmax, prep.u, vel, prep)
-        # not converged in C: the Python path below repeats the solve and says why
+            q, lam, f, it, rmax, out = kernel_newton_finished(*args)
+            return Equilibrium(
+                q, lam, History(out.slip, out.relax), f, it, rmax, prep.u, None, prep, out
+            )
+        q, lam, f, it, rmax = kernel_newton(*args)
+        hist_new = _update_history(model, f, hist, factor)
+        vel = None if dyn is None else (q - dyn[0]) / dyn[2]
+        return Equilibrium(q, lam, hist_new, f, it, rmax, prep.u, vel, prep)
 
     def residual(
         qq: FloatArray, ll: FloatArray, jac: bool
