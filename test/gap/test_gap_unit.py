@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,6 +53,76 @@ def test_fast_path_equals_estimator() -> None:
         np.testing.assert_allclose(e2.q, r.equilibrium.q, atol=1e-10)
     out = runner.outputs_of(model, eqs)
     np.testing.assert_allclose(out[:, 0], [r.estimate.rotation[0, 2] for r in ref], atol=1e-12)
+
+
+def _python_rows(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Counts the solves that :func:`runner.track_sequence` leaves to Python."""
+    calls = [0]
+    solve = runner._solve
+
+    def counted(*a: object, **k: object) -> object:
+        calls[0] += 1
+        return solve(*a, **k)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(runner, '_solve', counted)
+    return calls
+
+
+def _slipping_relaxing(mu: float) -> object:
+    from phrii_sim_node.gap import catalogue
+
+    net = load_network(CONFIG)
+    net = catalogue.switched_on(net, 'interface_slip', {'mu': mu})
+    net = catalogue.switched_on(
+        net, 'viscoelastic_relaxation', {'stiffness_ratio': 1.0, 'tau_s': 0.3}
+    )
+    return compile_model(net)
+
+
+@pytest.mark.parametrize('c_iterations', [60, 2])
+def test_compiled_sequence_equals_the_python_path(
+    monkeypatch: pytest.MonkeyPatch, c_iterations: int
+) -> None:
+    """The rows solved in C equal solve_sequence's bit for bit: slip sub-steps, relaxation,
+    pretension steps, a repeated time, warm starts; with 2 C iterations most rows fail in
+    C and are handed back to Python, which must give the same answer."""
+    model: Any = _slipping_relaxing(0.15)
+    assert runner.compiled_sequence(model)
+    times = np.r_[0.0, np.arange(1, 41) * 0.05, 2.0, 2.0, np.arange(1, 21) * 0.13 + 2.0]
+    tq = np.r_[0.0, np.linspace(0.1, 0.6, 20), np.full(20, -0.5), 0.0, 0.0, np.full(20, 0.3)]
+    pre = np.r_[np.full(21, 5.0), np.full(22, 8.0), np.full(20, 2.0)]
+    u = np.tile(model.default_inputs(), (len(times), 1))
+    u[:, model.input_index('mcp_torque')] = tq
+    for k, name in enumerate(model.input_names):
+        if name.startswith('pretension:'):
+            u[:, k] = pre * (1.0 + 0.1 * k)  # the straps at different pretensions
+    eqs = runner.solve_sequence(model, times, u, None, 0.01)
+    other: Any = _slipping_relaxing(0.25)  # warm starts from another model's run
+    warm_eqs = runner.solve_sequence(other, times, u, None, 0.01)
+    warm = runner.track_sequence(other, times, u, None, 0.01)
+    eqs2 = runner.solve_sequence(model, times, u, warm_eqs, 0.01)
+    kernel_sequence = runner.kernel.sequence
+
+    def fewer(*a: Any) -> tuple[int, int]:
+        return kernel_sequence(*a[:-2], c_iterations, a[-1])
+
+    monkeypatch.setattr(runner.kernel, 'sequence', fewer)
+    calls = _python_rows(monkeypatch)
+    tr = runner.track_sequence(model, times, u, None, 0.01)
+    assert calls[0] > 0
+    if c_iterations == 2:
+        assert calls[0] > len(times) // 2  # most rows went back to Python
+    np.testing.assert_array_equal(tr.q, np.array([e.q for e in eqs]))
+    np.testing.assert_array_equal(tr.lam, np.array([e.lam for e in eqs]))
+    np.testing.assert_array_equal(tr.channels(), runner.outputs_of(model, eqs))
+    U = model.n_sites
+    slip = np.array([e.history.slip[:, 0] for e in eqs])
+    np.testing.assert_array_equal(tr.out[:, :U], slip)
+    np.testing.assert_array_equal(tr.out[:, U : 2 * U], [e.history.relax for e in eqs])
+    assert np.abs(slip).max() > 1e-6  # the sites slipped (sub-steps were taken)
+    tr2 = runner.track_sequence(model, times, u, warm, 0.01)
+    np.testing.assert_array_equal(tr2.q, np.array([e.q for e in eqs2]))
+    np.testing.assert_array_equal(tr2.channels(), runner.outputs_of(model, eqs2))
 
 
 @pytest.fixture(scope='module')

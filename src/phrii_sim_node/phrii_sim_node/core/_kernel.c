@@ -441,6 +441,27 @@ static const double *unpack(const double *p, const double **dst[], const long le
     return p;
 }
 
+/* Doubles in one per-call input buffer (kernel._inputs). */
+static Py_ssize_t input_len(const Net *z) {
+    const long d = z->d, kd = d - 1;
+    return (2 * d + d * kd + kd + 3) * z->U + 3 * z->S + d * z->NF + z->NM + 2 * z->N + 1;
+}
+
+/* Offsets of the slip and relaxation states in an input buffer (after anchor, normal,
+ * tangent and thickening). */
+static long slip_offset(const Net *z) { return (2 * z->d + z->d * (z->d - 1) + 1) * z->U; }
+
+/* Point the per-call inputs at one input buffer p. */
+static void bind_inputs(Net *z, const double *p) {
+    const long d = z->d, kd = d - 1, U = z->U, N = z->N;
+    const double **dst[] = {&z->anchor, &z->normal, &z->tangent, &z->thick, &z->slip,
+                            &z->relax,  &z->fac,    &z->pre,     &z->fast_len, &z->seg_k,
+                            &z->force_vec, &z->tau, &z->q0,      &z->v0};
+    const long len[] = {d * U, d * U, d * kd * U, U,         kd * U, U, U,
+                        z->S,  z->S,  z->S,       d * z->NF, z->NM,  N, N};
+    z->dt = unpack(p, dst, len, (long)(sizeof(len) / sizeof(len[0])))[0];
+}
+
 /* The network and per-call inputs from the ints, stat and inp buffers (o[0..2], held in
  * bf[0..2]); -1 with an exception set when a buffer is short. */
 static int load_net(PyObject **o, Buf *bf, Net *z) {
@@ -489,7 +510,7 @@ static int load_net(PyObject **o, Buf *bf, Net *z) {
             }
     }
     long nxn = (long)z->nx_off[U], txn = (long)z->tx_off[U];
-    const long d = z->d, kd = z->d - 1;
+    const long d = z->d;
     Py_ssize_t nstat = 5 + 2 * nxn + 2 * txn + 5 * U + z->S + (2 + d) * z->B + z->m + N + 3 * z->NM;
     if (take(o[1], &bf[1], 0, 8 * nstat, "stat") < 0) return -1;
     {
@@ -508,19 +529,107 @@ static int load_net(PyObject **o, Buf *bf, Net *z) {
                             U,   z->S, z->B, z->B, d * z->B, z->m, N, 3 * z->NM};
         unpack(p, dst, len, (long)(sizeof(len) / sizeof(len[0])));
     }
-    Py_ssize_t ninp = (2 * d + d * kd + kd + 3) * U + 3 * z->S + d * z->NF + z->NM + 2 * N + 1;
-    if (take(o[2], &bf[2], 0, 8 * ninp, "inp") < 0) return -1;
-    {
-        const double **dst[] = {&z->anchor, &z->normal, &z->tangent, &z->thick, &z->slip,
-                                &z->relax,  &z->fac,    &z->pre,     &z->fast_len, &z->seg_k,
-                                &z->force_vec, &z->tau, &z->q0,      &z->v0};
-        const long len[] = {d * U, d * U, d * kd * U, U,         kd * U, U, U,
-                            z->S,  z->S,  z->S,       d * z->NF, z->NM,  N, N};
-        const double *p = unpack((const double *)bf[2].b.buf, dst, len,
-                                 (long)(sizeof(len) / sizeof(len[0])));
-        z->dt = p[0];
-    }
+    if (take(o[2], &bf[2], 0, 8 * input_len(z), "inp") < 0) return -1;
+    bind_inputs(z, (const double *)bf[2].b.buf);
     return 0;
+}
+
+/* Newton's work space: two states (current, trial) of r and A, the step, trial q/lam. */
+typedef struct {
+    double *mem, *step, *qn, *ln;
+    long *piv;
+    Work cur, tri;
+} Solver;
+
+/* Work space for z, writing F, K, C, per-site fields and tensions of the last evaluated
+ * point into the given arrays; -1 (MemoryError set) when out of memory. */
+static int solver_init(Solver *s, const Net *z, double *F, double *K, double *C, double *site,
+                       double *tension) {
+    const long N = z->N, D = z->D;
+    size_t per = (size_t)(D + D * D);
+    s->mem = (double *)malloc(sizeof(double) * (2 * per + 3 * D + N));
+    s->piv = (long *)malloc(sizeof(long) * (size_t)(D > 0 ? D : 1));
+    if (!s->mem || !s->piv) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    double *r0 = s->mem, *A0 = r0 + D, *r1 = A0 + D * D, *A1 = r1 + D;
+    s->step = A1 + D * D;
+    s->qn = s->step + D;
+    s->ln = s->qn + N;
+    Work cur = {F, K, C, site, tension, s->ln + D, r0, A0};
+    s->cur = cur;
+    s->tri = cur;
+    s->tri.r = r1;
+    s->tri.A = A1;
+    return 0;
+}
+
+static void solver_free(Solver *s) {
+    free(s->mem);
+    free(s->piv);
+}
+
+/* Newton from (q, lam), both updated in place, as solvers._newton; the status (0
+ * converged, 1 iteration limit, 2 singular, 3 non-finite step, 4 diverged), the
+ * iterations and max |r[:N]| at the last point. Needs no Python (GIL released). */
+static int newton_core(const Net *z, Solver *s, double *q, double *lam, double tol,
+                       long max_iter, int *it_out, double *rmax_out) {
+    const long N = z->N, D = z->D;
+    Work *cur = &s->cur, *tri = &s->tri;
+    double *step = s->step, *qn = s->qn, *ln = s->ln;
+    int status = 0, it = 0;
+    residual(z, q, lam, cur, 1);
+    double norm = res_norm(z, cur->r);
+    if (!isfinite(norm)) status = 4;
+    while (status == 0 && norm > tol) {
+        if (it >= max_iter) {
+            status = 1;
+            break;
+        }
+        for (long k = 0; k < D; k++) step[k] = -cur->r[k];
+        memcpy(tri->A, cur->A, sizeof(double) * D * D); /* keep cur.A intact */
+        if (lu_solve(tri->A, step, D, s->piv)) {
+            status = 2;
+            break;
+        }
+        int finite = 1;
+        for (long k = 0; k < D; k++)
+            if (!isfinite(step[k])) finite = 0;
+        if (!finite) {
+            status = 3;
+            break;
+        }
+        double biggest = 0.0;
+        for (long k = 0; k < N; k++) biggest = fmax(biggest, fabs(step[k]));
+        double alpha = biggest > 0 ? fmin(1.0, z->max_step / biggest) : 1.0;
+        double n_new;
+        for (;;) {
+            for (long k = 0; k < N; k++) qn[k] = q[k] + alpha * step[k];
+            for (long k = 0; k < z->m; k++) ln[k] = lam[k] + alpha * step[N + k];
+            residual(z, qn, ln, tri, 1);
+            n_new = res_norm(z, tri->r);
+            if (n_new < norm || alpha < 1e-4) break;
+            alpha *= 0.5;
+        }
+        memcpy(q, qn, sizeof(double) * N);
+        memcpy(lam, ln, sizeof(double) * z->m);
+        double *t;
+        t = cur->r; cur->r = tri->r; tri->r = t;
+        t = cur->A; cur->A = tri->A; tri->A = t;
+        norm = n_new;
+        it++;
+        if (!isfinite(norm)) {
+            status = 4;
+            break;
+        }
+    }
+    /* F, K, C, site, tension hold the last evaluated point, which is the accepted one */
+    double rmax = 0.0;
+    for (long k = 0; k < N; k++) rmax = fmax(rmax, fabs(cur->r[k]));
+    *it_out = it;
+    *rmax_out = rmax;
+    return status;
 }
 
 /* newton(ints, stat, inp, q, lam, F, K, C, site, tension, tol, max_iter)
@@ -537,11 +646,10 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
     Buf bf[10];
     memset(bf, 0, sizeof(bf));
     PyObject *ret = NULL;
-    double *mem = NULL;
-    long *piv = NULL;
+    Solver sv = {0};
     Net z;
     if (load_net(o, bf, &z) < 0) goto done;
-    const long N = z.N, D = z.D, U = z.U;
+    const long N = z.N, U = z.U;
     if (take(o[3], &bf[3], 1, 8 * N, "q") < 0) goto done;
     if (take(o[4], &bf[4], 1, 8 * z.m, "lam") < 0) goto done;
     if (take(o[5], &bf[5], 1, 8 * N, "F") < 0) goto done;
@@ -550,80 +658,19 @@ static PyObject *py_newton(PyObject *self, PyObject *args) {
     if (take(o[8], &bf[8], 1, 8 * (2 + 3 * (z.d - 1)) * U, "site") < 0) goto done;
     if (take(o[9], &bf[9], 1, 8 * z.S, "tension") < 0) goto done;
     double *q = (double *)bf[3].b.buf, *lam = (double *)bf[4].b.buf;
-
-    /* work: two states (current, trial) of r and A, plus step and trial q/lam */
-    size_t per = (size_t)(D + D * D);
-    mem = (double *)malloc(sizeof(double) * (2 * per + 3 * D + N));
-    piv = (long *)malloc(sizeof(long) * (size_t)(D > 0 ? D : 1));
-    if (!mem || !piv) {
-        PyErr_NoMemory();
+    if (solver_init(&sv, &z, (double *)bf[5].b.buf, (double *)bf[6].b.buf,
+                    (double *)bf[7].b.buf, (double *)bf[8].b.buf, (double *)bf[9].b.buf) < 0)
         goto done;
-    }
-    double *r0 = mem, *A0 = r0 + D, *r1 = A0 + D * D, *A1 = r1 + D;
-    double *step = A1 + D * D, *qn = step + D, *ln = qn + N, *vv = ln + D;
-    Work cur = {(double *)bf[5].b.buf, (double *)bf[6].b.buf, (double *)bf[7].b.buf,
-                (double *)bf[8].b.buf, (double *)bf[9].b.buf, vv, r0, A0};
-    Work tri = cur;
-    tri.r = r1;
-    tri.A = A1;
-
-    int status = 0, it = 0;
+    int status, it;
+    double rmax;
     Py_BEGIN_ALLOW_THREADS
-    residual(&z, q, lam, &cur, 1);
-    double norm = res_norm(&z, cur.r);
-    if (!isfinite(norm)) status = 4;
-    while (status == 0 && norm > tol) {
-        if (it >= max_iter) {
-            status = 1;
-            break;
-        }
-        for (long k = 0; k < D; k++) step[k] = -cur.r[k];
-        memcpy(tri.A, cur.A, sizeof(double) * D * D); /* keep cur.A intact */
-        if (lu_solve(tri.A, step, D, piv)) {
-            status = 2;
-            break;
-        }
-        int finite = 1;
-        for (long k = 0; k < D; k++)
-            if (!isfinite(step[k])) finite = 0;
-        if (!finite) {
-            status = 3;
-            break;
-        }
-        double biggest = 0.0;
-        for (long k = 0; k < N; k++) biggest = fmax(biggest, fabs(step[k]));
-        double alpha = biggest > 0 ? fmin(1.0, z.max_step / biggest) : 1.0;
-        double n_new;
-        for (;;) {
-            for (long k = 0; k < N; k++) qn[k] = q[k] + alpha * step[k];
-            for (long k = 0; k < z.m; k++) ln[k] = lam[k] + alpha * step[N + k];
-            residual(&z, qn, ln, &tri, 1);
-            n_new = res_norm(&z, tri.r);
-            if (n_new < norm || alpha < 1e-4) break;
-            alpha *= 0.5;
-        }
-        memcpy(q, qn, sizeof(double) * N);
-        memcpy(lam, ln, sizeof(double) * z.m);
-        double *t;
-        t = cur.r; cur.r = tri.r; tri.r = t;
-        t = cur.A; cur.A = tri.A; tri.A = t;
-        norm = n_new;
-        it++;
-        if (!isfinite(norm)) {
-            status = 4;
-            break;
-        }
-    }
+    status = newton_core(&z, &sv, q, lam, tol, max_iter, &it, &rmax);
     Py_END_ALLOW_THREADS
-    /* F, K, C, site, tension hold the last evaluated point, which is the accepted one */
-    double rmax = 0.0;
-    for (long k = 0; k < N; k++) rmax = fmax(rmax, fabs(cur.r[k]));
     ret = Py_BuildValue("iid", status, it, rmax);
 done:
     for (int k = 0; k < 10; k++)
         if (bf[k].held) PyBuffer_Release(&bf[k].b);
-    free(mem);
-    free(piv);
+    solver_free(&sv);
     return ret;
 }
 
@@ -686,6 +733,118 @@ static void odd_curve(const Net *z, long u, double x, double *f, double *k) {
  *   astat: site areas (U), per attachment (reference centroid x, y, k centred points)
  *   bone:  per bone R00 R01 R10 R11 ox oy
  *   out:   slip (U), relax (U), state (U), pressure (U), trans (2A), rot (A), tension */
+/* Checks the aints layout (attachment rows, then seg_strap) against the network; the
+ * number of bones it names and of astat doubles after the site areas, or -1 with an
+ * exception set. */
+static int check_attachments(const Net *z, const Buf *ab, long *nbones, long *nref) {
+    const long long *ai = (const long long *)ab->b.buf;
+    const long A = (long)ai[0];
+    Py_ssize_t pos = 2, len = ab->b.len / 8;
+    int bad = 0;
+    *nbones = 0;
+    *nref = 0;
+    for (long a = 0; a < A && !bad; a++) {
+        if (pos + 2 > len || ai[pos] < 0 || ai[pos + 1] < 1 || pos + 2 + ai[pos + 1] > len) {
+            bad = 1;
+            break;
+        }
+        for (long i = 0; i < ai[pos + 1]; i++)
+            if (ai[pos + 2 + i] < 0 || ai[pos + 2 + i] >= z->n) bad = 1;
+        if (ai[pos] + 1 > *nbones) *nbones = (long)ai[pos] + 1;
+        *nref += 2 + 2 * ai[pos + 1];
+        pos += 2 + ai[pos + 1];
+    }
+    if (bad || pos + z->S > len) {
+        PyErr_SetString(PyExc_ValueError, "kernel: aints layout too short or out of range");
+        return -1;
+    }
+    return 0;
+}
+
+/* Doubles finish writes: slip, relax, state, pressure (U each), trans (2A), rot (A),
+ * strap tensions. */
+static long finish_len(const Net *z, const long long *ai) {
+    return 4 * z->U + 3 * (long)ai[0] + (long)ai[1];
+}
+
+/* finish's work (see py_finish) on checked layouts; no Python needed. */
+static void finish_core(const Net *z, const double *site, const double *q, const long long *ai,
+                        const double *as, const double *bone, double *out) {
+    const long U = z->U, S = z->S, A = (long)ai[0], NS = (long)ai[1];
+    const double *delta = site, *fn = site + U, *trial = site + 3 * U, *ut = site + 4 * U;
+    double *slip = out, *relax = out + U, *state = out + 2 * U, *press = out + 3 * U;
+    double *trans = out + 4 * U, *rot = trans + 2 * A, *tens = rot + A;
+    for (long u = 0; u < U; u++) {
+        relax[u] = z->relax[u] + (fmax(delta[u], 0.0) - z->relax[u]) * (1.0 - z->fac[u]);
+        /* model.friction_bound: 0 at a lifted site, whose spring returns to rest */
+        double bound = fn[u] > 0.0 ? (isfinite(z->mu[u]) ? z->mu[u] * fn[u] : INFINITY) : 0.0;
+        slip[u] = z->slip[u];
+        if (fabs(trial[u]) > bound) {
+            /* displacement at which the elastic tangential force equals the bound */
+            double force = copysign(bound, trial[u]), x = force / z->tk0[u];
+            for (int it = 0; it < 50; it++) {
+                double f, k;
+                odd_curve(z, u, x, &f, &k);
+                double step = (f - force) / k;
+                x -= step;
+                if (fabs(step) < 1e-15) break;
+            }
+            slip[u] += ut[u] - x;
+        }
+        if (fn[u] <= 0.0 || delta[u] < 0.0)
+            state[u] = 1.0; /* ContactState.LIFTED_OFF */
+        else if (fabs(trial[u]) > bound + 1e-12)
+            state[u] = 2.0; /* SLIPPING */
+        else
+            state[u] = 0.0; /* IN_CONTACT */
+        press[u] = fn[u] / as[u];
+    }
+    long pos = 2;
+    const double *ref = as + U;
+    for (long a = 0; a < A; a++) {
+        long b = (long)ai[pos], k = (long)ai[pos + 1];
+        const long long *ids = ai + pos + 2;
+        const double *R = bone + 6 * b;
+        double cx = 0.0, cy = 0.0;
+        for (long i = 0; i < k; i++) {
+            double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
+            cx += x * R[0] + y * R[2];
+            cy += x * R[1] + y * R[3];
+        }
+        cx /= (double)k;
+        cy /= (double)k;
+        double cross = 0.0, dot = 0.0;
+        for (long i = 0; i < k; i++) {
+            double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
+            double px = x * R[0] + y * R[2] - cx, py = x * R[1] + y * R[3] - cy;
+            double rx = ref[2 + 2 * i], ry = ref[3 + 2 * i];
+            cross += rx * py - ry * px;
+            dot += rx * px + ry * py;
+        }
+        trans[2 * a] = cx - ref[0];
+        trans[2 * a + 1] = cy - ref[1];
+        rot[a] = atan2(cross, dot);
+        ref += 2 + 2 * k;
+        pos += 2 + k;
+    }
+    const long long *seg_strap = ai + pos;
+    const double *tension = site + 5 * U;
+    for (long k = 0; k < NS; k++) tens[k] = 0.0;
+    for (long g = 0; g < S; g++) {
+        long k = (long)seg_strap[g];
+        if (k >= 0 && k < NS) tens[k] = fmax(tens[k], tension[g]);
+    }
+}
+
+/* finish(ints, stat, inp, site, q, aints, astat, bone, out): what follows a converged
+ * solve, as solvers._update_history and outputs.estimate do it in Python: the history
+ * update (Maxwell states, slip return-mapped to the friction bound), contact states,
+ * pressures, each attachment's pose in its bone frame and each strap's tension.
+ *   site:  newton's per-site fields (5U) followed by its segment tensions (S)
+ *   aints: A, n_straps, per attachment (bone, k, k node ids), seg_strap (S)
+ *   astat: site areas (U), per attachment (reference centroid x, y, k centred points)
+ *   bone:  per bone R00 R01 R10 R11 ox oy
+ *   out:   slip (U), relax (U), state (U), pressure (U), trans (2A), rot (A), tension */
 static PyObject *py_finish(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *o[9];
@@ -696,115 +855,144 @@ static PyObject *py_finish(PyObject *self, PyObject *args) {
     memset(bf, 0, sizeof(bf));
     PyObject *ret = NULL;
     Net z;
+    long nbones, nref;
     if (load_net(o, bf, &z) < 0) goto done;
-    const long U = z.U, S = z.S;
     if (z.d != 2) {
         PyErr_SetString(PyExc_ValueError, "kernel: finish covers 2D networks");
         goto done;
     }
-    if (take(o[3], &bf[3], 0, 8 * (5 * U + S), "site") < 0) goto done;
+    if (take(o[3], &bf[3], 0, 8 * (5 * z.U + z.S), "site") < 0) goto done;
     if (take(o[4], &bf[4], 0, 8 * z.N, "q") < 0) goto done;
     if (take(o[5], &bf[5], 0, 8 * 2, "aints") < 0) goto done;
+    if (check_attachments(&z, &bf[5], &nbones, &nref) < 0) goto done;
     const long long *ai = (const long long *)bf[5].b.buf;
-    const long A = (long)ai[0], NS = (long)ai[1];
-    long nbones = 0, nref = 0;
-    {
-        /* walk the attachment rows: the buffer holds them and the seg_strap list, node and
-         * bone indices are in range; then the bone and reference buffers are long enough */
-        Py_ssize_t pos = 2, len = bf[5].b.len / 8;
-        int bad = 0;
-        for (long a = 0; a < A && !bad; a++) {
-            if (pos + 2 > len || ai[pos] < 0 || ai[pos + 1] < 1 || pos + 2 + ai[pos + 1] > len) {
-                bad = 1;
-                break;
-            }
-            for (long i = 0; i < ai[pos + 1]; i++)
-                if (ai[pos + 2 + i] < 0 || ai[pos + 2 + i] >= z.n) bad = 1;
-            if (ai[pos] + 1 > nbones) nbones = (long)ai[pos] + 1;
-            nref += 2 + 2 * ai[pos + 1];
-            pos += 2 + ai[pos + 1];
-        }
-        if (bad || pos + S > len) {
-            PyErr_SetString(PyExc_ValueError, "kernel: aints layout too short or out of range");
-            goto done;
-        }
-    }
-    if (take(o[6], &bf[6], 0, 8 * (U + nref), "astat") < 0) goto done;
+    if (take(o[6], &bf[6], 0, 8 * (z.U + nref), "astat") < 0) goto done;
     if (take(o[7], &bf[7], 0, 8 * 6 * nbones, "bone") < 0) goto done;
-    if (take(o[8], &bf[8], 1, 8 * (4 * U + 3 * A + NS), "out") < 0) goto done;
-    {
-        const double *site = (const double *)bf[3].b.buf, *q = (const double *)bf[4].b.buf;
-        const double *delta = site, *fn = site + U, *trial = site + 3 * U, *ut = site + 4 * U;
-        const double *as = (const double *)bf[6].b.buf, *bone = (const double *)bf[7].b.buf;
-        double *out = (double *)bf[8].b.buf;
-        double *slip = out, *relax = out + U, *state = out + 2 * U, *press = out + 3 * U;
-        double *trans = out + 4 * U, *rot = trans + 2 * A, *tens = rot + A;
-        for (long u = 0; u < U; u++) {
-            relax[u] = z.relax[u] + (fmax(delta[u], 0.0) - z.relax[u]) * (1.0 - z.fac[u]);
-            /* model.friction_bound: 0 at a lifted site, whose spring returns to rest */
-            double bound = fn[u] > 0.0 ? (isfinite(z.mu[u]) ? z.mu[u] * fn[u] : INFINITY) : 0.0;
-            slip[u] = z.slip[u];
-            if (fabs(trial[u]) > bound) {
-                /* displacement at which the elastic tangential force equals the bound */
-                double force = copysign(bound, trial[u]), x = force / z.tk0[u];
-                for (int it = 0; it < 50; it++) {
-                    double f, k;
-                    odd_curve(&z, u, x, &f, &k);
-                    double step = (f - force) / k;
-                    x -= step;
-                    if (fabs(step) < 1e-15) break;
-                }
-                slip[u] += ut[u] - x;
-            }
-            if (fn[u] <= 0.0 || delta[u] < 0.0)
-                state[u] = 1.0; /* ContactState.LIFTED_OFF */
-            else if (fabs(trial[u]) > bound + 1e-12)
-                state[u] = 2.0; /* SLIPPING */
-            else
-                state[u] = 0.0; /* IN_CONTACT */
-            press[u] = fn[u] / as[u];
-        }
-        long pos = 2;
-        const double *ref = as + U;
-        for (long a = 0; a < A; a++) {
-            long b = (long)ai[pos], k = (long)ai[pos + 1];
-            const long long *ids = ai + pos + 2;
-            const double *R = bone + 6 * b;
-            double cx = 0.0, cy = 0.0;
-            for (long i = 0; i < k; i++) {
-                double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
-                cx += x * R[0] + y * R[2];
-                cy += x * R[1] + y * R[3];
-            }
-            cx /= (double)k;
-            cy /= (double)k;
-            double cross = 0.0, dot = 0.0;
-            for (long i = 0; i < k; i++) {
-                double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
-                double px = x * R[0] + y * R[2] - cx, py = x * R[1] + y * R[3] - cy;
-                double rx = ref[2 + 2 * i], ry = ref[3 + 2 * i];
-                cross += rx * py - ry * px;
-                dot += rx * px + ry * py;
-            }
-            trans[2 * a] = cx - ref[0];
-            trans[2 * a + 1] = cy - ref[1];
-            rot[a] = atan2(cross, dot);
-            ref += 2 + 2 * k;
-            pos += 2 + k;
-        }
-        const long long *seg_strap = ai + pos;
-        const double *tension = site + 5 * U;
-        for (long k = 0; k < NS; k++) tens[k] = 0.0;
-        for (long g = 0; g < S; g++) {
-            long k = (long)seg_strap[g];
-            if (k >= 0 && k < NS) tens[k] = fmax(tens[k], tension[g]);
-        }
-    }
+    if (take(o[8], &bf[8], 1, 8 * finish_len(&z, ai), "out") < 0) goto done;
+    finish_core(&z, (const double *)bf[3].b.buf, (const double *)bf[4].b.buf, ai,
+                (const double *)bf[6].b.buf, (const double *)bf[7].b.buf, (double *)bf[8].b.buf);
     ret = Py_None;
     Py_INCREF(ret);
 done:
     for (int k = 0; k < 9; k++)
         if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    return ret;
+}
+
+/* sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter,
+ *          Q, LAM, OUT, start) -> (row, status)
+ * Static 2D solves of rows start.. of a quasi-static sequence, each as newton followed by
+ * finish, warm-started from warm_q/warm_lam (None: no warm start) and then from the row
+ * before, with that row's history carried (its Maxwell states held at zero compression or
+ * more: gap.runner.carried_history). Row start - 1 of Q, LAM, OUT must hold a solved row.
+ *   inp:  (n, input_len) per-row input buffers; their slip and relax entries are ignored
+ *   bone: (n, 6 x bones) per-row bone poses, as finish takes them
+ *   sub:  (n,) nonzero where the step into the row needs sub-steps if the row before slips
+ *   Q (n, N), LAM (n, m), OUT (n, finish_len): written row by row
+ * Returns (n, 0) when every row is solved, else the first row it did not solve and why:
+ * the Newton status of its last start, or -1 when that row needs slip sub-steps. */
+static PyObject *py_sequence(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[14];
+    double tol;
+    long max_iter, start;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOdlOOOl", &o[0], &o[1], &o[10], &o[11], &o[2], &o[12],
+                          &o[3], &o[4], &o[5], &tol, &max_iter, &o[6], &o[7], &o[8], &start))
+        return NULL;
+    Buf bf[14];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    Solver sv = {0};
+    double *work = NULL;
+    Net z;
+    long nbones, nref, row = 0;
+    int status = 0;
+    /* load_net takes o[0..2]; o[2] (all rows) is checked for one row here, then for n */
+    if (load_net(o, bf, &z) < 0) goto done;
+    if (z.d != 2) {
+        PyErr_SetString(PyExc_ValueError, "kernel: sequence covers 2D networks");
+        goto done;
+    }
+    const long N = z.N, m = z.m, U = z.U;
+    const Py_ssize_t ninp = input_len(&z);
+    const long n = (long)(bf[2].b.len / (8 * ninp));
+    if (take(o[10], &bf[10], 0, 8 * 2, "aints") < 0) goto done;
+    if (check_attachments(&z, &bf[10], &nbones, &nref) < 0) goto done;
+    const long long *ai = (const long long *)bf[10].b.buf;
+    const long nout = finish_len(&z, ai);
+    if (take(o[11], &bf[11], 0, 8 * (U + nref), "astat") < 0) goto done;
+    if (take(o[12], &bf[12], 0, 8 * 6 * nbones * n, "bone") < 0) goto done;
+    int warm = o[3] != Py_None;
+    if (warm && take(o[3], &bf[3], 0, 8 * N * n, "warm_q") < 0) goto done;
+    if (warm && take(o[4], &bf[4], 0, 8 * m * n, "warm_lam") < 0) goto done;
+    if (take(o[5], &bf[5], 0, n, "sub") < 0) goto done;
+    if (take(o[6], &bf[6], 1, 8 * N * n, "Q") < 0) goto done;
+    if (take(o[7], &bf[7], 1, 8 * m * n, "LAM") < 0) goto done;
+    if (take(o[8], &bf[8], 1, 8 * nout * n, "OUT") < 0) goto done;
+    if (start < 1 || start > n) {
+        PyErr_Format(PyExc_ValueError, "kernel: sequence start %ld outside 1..%ld", start, n);
+        goto done;
+    }
+    /* per row: its input buffer (history from the row before), F, K, C, site fields */
+    const long nsite = (2 + 3 * (z.d - 1)) * U;
+    work = (double *)malloc(sizeof(double) * (ninp + N + 2 * N * N + nsite + z.S));
+    if (!work) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *inp = work, *F = inp + ninp, *K = F + N, *C = K + N * N, *site = C + N * N;
+    double *tension = site + nsite; /* right after the site fields: finish reads both */
+    if (solver_init(&sv, &z, F, K, C, site, tension) < 0) goto done;
+    const double *inp_all = (const double *)bf[2].b.buf, *bone = (const double *)bf[12].b.buf;
+    const double *wq = warm ? (const double *)bf[3].b.buf : NULL;
+    const double *wl = warm ? (const double *)bf[4].b.buf : NULL;
+    const unsigned char *sub = (const unsigned char *)bf[5].b.buf;
+    double *Q = (double *)bf[6].b.buf, *LAM = (double *)bf[7].b.buf, *OUT = (double *)bf[8].b.buf;
+    const double *as = (const double *)bf[11].b.buf;
+    const long so = slip_offset(&z);
+    row = n;
+    Py_BEGIN_ALLOW_THREADS
+    for (long i = start; i < n; i++) {
+        const double *prev = OUT + nout * (i - 1);
+        if (sub[i]) {
+            int slipping = 0;
+            for (long u = 0; u < U; u++)
+                if (prev[2 * U + u] == 2.0) slipping = 1;
+            if (slipping) {
+                row = i;
+                status = -1;
+                break;
+            }
+        }
+        memcpy(inp, inp_all + ninp * i, sizeof(double) * ninp);
+        memcpy(inp + so, prev, sizeof(double) * U); /* slip (2D: one per site) */
+        for (long u = 0; u < U; u++) {
+            double r = prev[U + u];
+            inp[so + U + u] = r < 0.0 ? 0.0 : r;
+        }
+        bind_inputs(&z, inp);
+        double *q = Q + N * i, *lam = LAM + m * i;
+        int it;
+        double rmax;
+        status = 1;
+        for (int g = warm ? 0 : 1; g < 2 && status != 0; g++) {
+            memcpy(q, g == 0 ? wq + N * i : Q + N * (i - 1), sizeof(double) * N);
+            memcpy(lam, g == 0 ? wl + m * i : LAM + m * (i - 1), sizeof(double) * m);
+            status = newton_core(&z, &sv, q, lam, tol, max_iter, &it, &rmax);
+        }
+        if (status != 0) {
+            row = i;
+            break;
+        }
+        finish_core(&z, site, q, ai, as, bone + 6 * nbones * i, OUT + nout * i);
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_BuildValue("li", row, status);
+done:
+    for (int k = 0; k < 14; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    solver_free(&sv);
+    free(work);
     return ret;
 }
 
@@ -818,6 +1006,9 @@ static PyMethodDef methods[] = {
     {"finish", py_finish, METH_VARARGS,
      "finish(ints, stat, inp, site, q, aints, astat, bone, out) -> None: history update and "
      "outputs after a converged solve"},
+    {"sequence", py_sequence, METH_VARARGS,
+     "sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter, Q, "
+     "LAM, OUT, start) -> (row, status): static 2D solves of a quasi-static sequence"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {
@@ -829,7 +1020,7 @@ static struct PyModuleDef module = {
 };
 
 /* bumped with every change of the array layout; kernel.py refuses a stale build */
-#define LAYOUT_VERSION 5
+#define LAYOUT_VERSION 6
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *mod = PyModule_Create(&module);

@@ -4,8 +4,9 @@ One warm-started steady-state solve (or one backward-Euler step) of the Maestro 
 is one call into C: forces and Jacobians as in :func:`model.evaluate`, the KKT
 Newton with trust region and backtracking as in ``solvers._newton``; :func:`forces`
 evaluates a state for the integrators. ``solvers`` uses it for models compiled with the
-compiled backend (:mod:`.backend`). When the kernel reports anything but convergence,
-the reference path re-runs the solve, so errors and fall-backs are the same on both
+compiled backend (:mod:`.backend`). When the kernel reports anything but convergence, it
+raises :class:`SolverError` in the reference Newton's words (the same algorithm: the
+reference never converged where the kernel did not), so fall-backs are the same on both
 backends.
 
 Layout (all C-contiguous; built once per model, except ``inputs``; d the dimension,
@@ -27,6 +28,8 @@ After a converged solve, ``finish`` does in C what ``solvers._update_history`` a
 ``outputs.estimate`` do in Python (the per-input work of the live node besides the
 solve): the history update, contact states, pressures, attachment poses and strap
 tensions, from the same buffers plus a per-model attachment layout (:func:`finish`; 2D).
+``sequence`` does both for every row of a quasi-static sequence in one call (2D), given
+per-row input buffers (:func:`sequence_rows`) and each row's history from the row before.
 """
 
 from __future__ import annotations
@@ -207,10 +210,9 @@ def newton_finished(
     res, inp, tail = _solve(model, prep, *rest)
     lay = layout(model, max_step)
     aints, astat = _attachment_layout(model)
-    U, A, NS = lay.U, len(model.attachment_names), len(model.strap_names)
-    bone = np.concatenate([prep.bone_R.reshape(-1, 4), prep.bone_o], axis=1)
-    out = np.empty(4 * U + 3 * A + NS)
-    _c.finish(lay.ints, lay.stat, inp, tail, res[0], aints, astat, bone, out)
+    U, A = lay.U, len(model.attachment_names)
+    out = np.empty(finish_len(model))
+    _c.finish(lay.ints, lay.stat, inp, tail, res[0], aints, astat, _bone_row(prep), out)
     fin = Finished(
         slip=out[:U].reshape(U, 1),
         relax=out[U : 2 * U],
@@ -221,6 +223,90 @@ def newton_finished(
         strap_tension=out[4 * U + 3 * A :],
     )
     return (*res, fin)
+
+
+def finish_len(model: Model) -> int:
+    """Doubles of one row of :func:`newton_finished`'s (and ``sequence``'s) outputs."""
+    U, A, NS = model.n_sites, len(model.attachment_names), len(model.strap_names)
+    return 4 * U + 3 * A + NS
+
+
+def finished_row(fin: Finished) -> FloatArray:
+    """A :class:`Finished` as one output row (the layout of ``finish``)."""
+    return np.concatenate(
+        [
+            fin.slip.ravel(),
+            fin.relax,
+            fin.state.astype(float),
+            fin.pressure,
+            fin.translation.ravel(),
+            fin.rotation,
+            fin.strap_tension,
+        ]
+    )
+
+
+def _bone_row(prep: Prepared) -> FloatArray:
+    return np.concatenate([prep.bone_R.reshape(-1, 4), prep.bone_o], axis=1).ravel()
+
+
+def sequence_rows(
+    model: Model,
+    preps: list[Prepared],
+    group: NDArray[np.int64],
+    thickening: FloatArray,
+    tau: FloatArray,
+    factor: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Per-row input buffers (n, input length) and bone poses (n, 6 x bones) for
+    ``sequence``: row i is ``preps[group[i]]`` with its own thickening (n, U), moments
+    (n, entries) and Maxwell factor (n, U) (:func:`model.input_loads`, ``relax_factor``);
+    slip and relaxation are the kernel's to fill."""
+    U, N = model.n_sites, model.dim * model.n_nodes
+    zero_u = np.zeros(U)
+    tail = np.zeros(2 * N + 1)
+    kd = model.dim - 1
+    rows = np.stack([_inputs(p, np.zeros((U, kd)), zero_u, zero_u, tail) for p in preps])
+    inp = rows[group]
+    d, S, NF = model.dim, len(model.seg_i), len(model.force_node)
+    o_thick = (2 * d + d * kd) * U
+    o_fac = o_thick + (2 + kd) * U
+    o_tau = o_fac + U + 3 * S + d * NF
+    inp[:, o_thick : o_thick + U] = thickening
+    inp[:, o_fac : o_fac + U] = factor
+    inp[:, o_tau : o_tau + tau.shape[1]] = tau
+    bone = np.stack([_bone_row(p) for p in preps])[group]
+    return np.ascontiguousarray(inp), np.ascontiguousarray(bone)
+
+
+def sequence(
+    model: Model,
+    inp: FloatArray,
+    bone: FloatArray,
+    warm: tuple[FloatArray, FloatArray] | None,
+    sub: NDArray[np.uint8],
+    Q: FloatArray,
+    LAM: FloatArray,
+    OUT: FloatArray,
+    start: int,
+    tol: float,
+    max_iter: int,
+    max_step: float,
+) -> tuple[int, int]:
+    """Static solves (newton, then finish) of rows ``start``.. of a sequence in C, each
+    from ``warm`` (positions, multipliers per row) and then from the row before, whose
+    history it carries (Maxwell states held at zero compression or more); rows of
+    ``Q``, ``LAM``, ``OUT`` written. (n, 0) when all are solved, else the first row not
+    solved and the Newton status of its last start, or -1 where ``sub`` marks a row
+    whose step needs slip sub-steps and the row before slips."""
+    assert _c is not None and model.dim == 2
+    lay = layout(model, max_step)
+    aints, astat = _attachment_layout(model)
+    wq, wl = warm if warm is not None else (None, None)
+    row, status = _c.sequence(
+        lay.ints, lay.stat, aints, astat, inp, bone, wq, wl, sub, tol, max_iter, Q, LAM, OUT, start
+    )
+    return int(row), int(status)
 
 
 def _attachment_layout(model: Model) -> tuple[NDArray[np.int64], FloatArray]:

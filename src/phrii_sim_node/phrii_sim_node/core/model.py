@@ -644,7 +644,7 @@ def prepare_inputs(
                 msg = f'strap "{name}" pretension {t} N is negative'
                 raise InputError(msg)
     R, o, anchor, normal, tangent, fdir = _geometry(model, u)
-    torque = np.abs(u[model.thickening_inputs]).sum() if len(model.thickening_inputs) else 0.0
+    thickening, tau = input_loads(model, u)
     seg_pre = pretension[model.seg_strap]
     fvec = fdir * u[model.force_input][:, None]
     if callable(fastened):
@@ -656,13 +656,21 @@ def prepare_inputs(
         anchor,
         normal,
         tangent,
-        model.thicken_gain * torque,
+        thickening,
         seg_pre,
-        model.moment_sign * u[model.moment_input],
+        tau,
         fastened,
         model.seg_k,
         fvec,
     )
+
+
+def input_loads(model: Model, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The torque-driven terms of :class:`Prepared` for inputs ``u`` (n_inputs,) or rows of
+    them (n, n_inputs): co-contraction thickening (..., U) [m] and signed moments
+    (..., entries) [N m]."""
+    torque = np.abs(u[..., model.thickening_inputs]).sum(axis=-1)
+    return model.thicken_gain * torque[..., None], model.moment_sign * u[..., model.moment_input]
 
 
 def cached(model: Model, key: bytes, build: Callable[[], T]) -> T:

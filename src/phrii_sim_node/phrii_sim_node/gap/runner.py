@@ -18,10 +18,19 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.errors import SolverError
-from ..core.model import ContactState, Model, contact_states
+from ..core import kernel
+from ..core.backend import Backend
+from ..core.errors import InputError, SolverError
+from ..core.model import ContactState, Model, contact_states, input_loads
 from ..core.outputs import estimate
-from ..core.solvers import Equilibrium, History, solve_steady
+from ..core.solvers import (
+    MAX_STEP_M,
+    Equilibrium,
+    History,
+    prepare,
+    relax_factor,
+    solve_steady,
+)
 from ..io.session import Schedule, inputs_at
 from .data import Points, model_times
 
@@ -175,6 +184,132 @@ def outputs_of(model: Model, eqs: Sequence[Equilibrium], attachment: int = 0) ->
     return out
 
 
+class Track:
+    """A solved sequence, one row per time: positions (n, N), multipliers (n, m) and the
+    kernel's finished outputs (n, :func:`kernel.finish_len`: slip, relaxation, contact
+    state, pressure per site; translation, rotation per attachment; strap tensions)."""
+
+    def __init__(self, model: Model, n: int) -> None:
+        self.q = np.empty((n, model.n_dof))
+        self.lam = np.empty((n, len(model.con_len)))
+        self.out = np.empty((n, kernel.finish_len(model)))
+        self.U, self.A = model.n_sites, len(model.attachment_names)
+
+    def write(self, model: Model, i: int, eq: Equilibrium) -> None:
+        self.q[i], self.lam[i] = eq.q, eq.lam
+        if eq.finished is not None:
+            self.out[i] = kernel.finished_row(eq.finished)
+            return
+        e = estimate(model, eq)  # solved on a path that did not finish in C
+        U = self.U
+        row = self.out[i]
+        row[:U], row[U : 2 * U] = eq.history.slip[:, 0], eq.history.relax
+        row[2 * U : 3 * U], row[3 * U : 4 * U] = e.state, e.pressure
+        row[4 * U : 4 * U + 2 * self.A] = e.translation[:, :2].ravel()
+        row[4 * U + 2 * self.A : 4 * U + 3 * self.A] = e.rotation[:, 2]
+        row[4 * U + 3 * self.A :] = e.strap_tension
+
+    def equilibrium(self, i: int, u: FloatArray) -> Equilibrium:
+        """Row ``i`` as a start and history for the Python path (no forces)."""
+        U = self.U
+        hist = History(self.out[i, :U].reshape(U, 1).copy(), self.out[i, U : 2 * U].copy())
+        return Equilibrium(self.q[i].copy(), self.lam[i].copy(), hist, None, 0, 0.0, u)  # type: ignore[arg-type]
+
+    def slipping(self, i: int) -> bool:
+        return bool(np.any(self.out[i, 2 * self.U : 3 * self.U] == int(ContactState.SLIPPING)))
+
+    def channels(self, attachment: int = 0) -> FloatArray:
+        """(n, 3) as :func:`outputs_of`: rotation, x and y translation of an attachment."""
+        U, A = self.U, self.A
+        rot = self.out[:, 4 * U + 2 * A + attachment]
+        tr = self.out[:, 4 * U + 2 * attachment : 4 * U + 2 * attachment + 2]
+        return np.column_stack([rot, tr])
+
+
+def compiled_sequence(model: Model) -> bool:
+    """Whether :func:`track_sequence` runs in C for ``model`` (compiled backend, 2D)."""
+    return model.backend is Backend.COMPILED and model.dim == 2
+
+
+def _rows(
+    model: Model, times: FloatArray, inputs: FloatArray, slip_dt: float | None
+) -> tuple[FloatArray, FloatArray, NDArray[np.uint8]]:
+    """The kernel's per-row input buffers and bone poses, and which steps need slip
+    sub-steps, for a sequence. Rows that differ only in torque share one
+    :func:`prepare` (geometry, pretension, fastened straps)."""
+    bad = ~np.isfinite(inputs).all(axis=1) | (inputs[:, model.pretension_index] < 0.0).any(axis=1)
+    if bad.any():
+        prepare(model, inputs[int(np.argmax(bad))])  # raises, naming the input
+        raise InputError('inputs not valid')  # pragma: no cover - prepare raised
+    key = inputs.copy()
+    key[:, model.moment_input] = 0.0
+    key[:, model.thickening_inputs] = 0.0
+    _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    preps = [prepare(model, inputs[i]) for i in first]
+    thickening, tau = input_loads(model, inputs)
+    n = len(times)
+    dts = np.zeros(n)
+    dts[1:] = np.maximum(np.diff(times), 0.0)
+    factor = np.empty((n, model.n_sites))
+    for dt in np.unique(dts[1:]):
+        factor[1:][dts[1:] == dt] = relax_factor(model, float(dt))
+    factor[0] = relax_factor(model, None)
+    inp, bone = kernel.sequence_rows(
+        model, preps, group.ravel().astype(np.int64), thickening, tau, factor
+    )
+    sub = np.zeros(n, dtype=np.uint8)
+    if slip_dt is not None:
+        sub[1:] = np.diff(times) > 1.5 * slip_dt
+    return inp, bone, sub
+
+
+def track_sequence(
+    model: Model,
+    times: FloatArray,
+    inputs: FloatArray,
+    warm: Track | None = None,
+    slip_dt: float | None = None,
+    fallbacks: bool = True,
+) -> Track:
+    """:func:`solve_sequence` (the same steps, starts and fall-backs, so the same
+    equilibria) with the rows that Newton solves from a start done in one call into C;
+    the first row, slip sub-steps and fall-backs run in Python. Needs
+    :func:`compiled_sequence`."""
+    times = np.asarray(times, dtype=float)
+    inputs = np.ascontiguousarray(inputs, dtype=float)
+    n = len(times)
+    tr = Track(model, n)
+    if n == 0:
+        return tr
+    inp, bone, sub = _rows(model, times, inputs, slip_dt)
+    wq = None if warm is None else (warm.q, warm.lam)
+
+    def warm_eq(i: int) -> Equilibrium | None:
+        return None if warm is None else warm.equilibrium(i, inputs[i])
+
+    tr.write(model, 0, _solve(model, inputs[0], None, None, warm_eq(0), fallbacks))
+    i = 1
+    while i < n:
+        row, _ = kernel.sequence(
+            model, inp, bone, wq, sub, tr.q, tr.lam, tr.out, i, 1e-10, 60, MAX_STEP_M
+        )
+        if row >= n:
+            break
+        # this row in Python, as solve_sequence: sub-steps while slipping, then fall-backs
+        prev = tr.equilibrium(row - 1, inputs[row - 1])
+        slips = tr.slipping(row - 1)
+        t, t_prev, ui = float(times[row]), float(times[row - 1]), inputs[row]
+        if slip_dt is not None:
+            while t - t_prev > 1.5 * slip_dt and slips:
+                uk = prev.u + (ui - prev.u) * (slip_dt / (t - t_prev))
+                prev = _solve(model, uk, prev, slip_dt, None, fallbacks)
+                t_prev += slip_dt
+                slips = slipping(model, prev)
+        tr.write(model, row, _solve(model, ui, prev, max(t - t_prev, 0.0), warm_eq(row), fallbacks))
+        i = row + 1
+    return tr
+
+
 class Runner:
     """Runs models over one session's evaluation points, keeping each effect set's last
     equilibria as warm starts (one runner per session and process)."""
@@ -187,7 +322,7 @@ class Runner:
             _, u = inputs_at(model.input_names, sched, model.default_inputs(), t)
             self._grids[dense] = (t, u, mask)
         self._warm: dict[
-            tuple[tuple[str, ...], bool], tuple[list[Equilibrium], FloatArray, FloatArray]
+            tuple[tuple[str, ...], bool], tuple[list[Equilibrium] | Track, FloatArray, FloatArray]
         ] = {}
 
     def run(self, model: Model, x: FloatArray | None = None, fallbacks: bool = True) -> FloatArray:
@@ -200,7 +335,7 @@ class Runner:
         dense = bool(np.any(model.km > 0.0))
         t, u, mask = self._grids[dense]
         key = (tuple(sorted(n for n, e in model.network.effects.items() if e.enabled)), dense)
-        warm: list[Equilibrium] | None = None
+        warm: list[Equilibrium] | Track | None = None
         if x is not None and key in self._warm:
             eqs_w, x_w, out_w = self._warm[key]
             if x_w.shape == x.shape and np.array_equal(x, x_w):
@@ -209,8 +344,28 @@ class Runner:
                 return out_w.copy()
             if float(np.max(np.abs(x - x_w), initial=0.0)) < WARM_RADIUS:
                 warm = eqs_w
-        eqs = solve_sequence(model, t, u, warm, self.points.sample_dt, fallbacks)
-        out = outputs_of(model, [e for e, m in zip(eqs, mask, strict=True) if m])
+        done: list[Equilibrium] | Track
+        if compiled_sequence(model):
+            done = track_sequence(
+                model,
+                t,
+                u,
+                warm if isinstance(warm, Track) else None,
+                self.points.sample_dt,
+                fallbacks,
+            )
+            out = done.channels()[mask]
+        else:
+            eqs = solve_sequence(
+                model,
+                t,
+                u,
+                warm if isinstance(warm, list) else None,
+                self.points.sample_dt,
+                fallbacks,
+            )
+            out = outputs_of(model, [e for e, m in zip(eqs, mask, strict=True) if m])
+            done = eqs
         if x is not None:
-            self._warm[key] = (eqs, x.copy(), out.copy())
+            self._warm[key] = (done, x.copy(), out.copy())
         return out
