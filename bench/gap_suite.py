@@ -5,7 +5,8 @@ nothing hidden and with each catalogue effect hidden, each analysed by ``phrii-g
 Prints one row per session and the counts (false positives, right names, wrong names).
 
     .venv/bin/python bench/gap_suite.py [--nulls 5] [--base 100] [--protocol short]
-        [--parallel 2] [--only null|effects] [--json OUT.json]
+        [--parallel 2] [--only null|effects] [--engine core|winkler] [--model NET.yaml]
+        [--json OUT.json]
     .venv/bin/python bench/gap_suite.py --rescore OUT.json [OUT2.json ...]
 
 ``--base`` offsets every seed, so a reviewer can run sessions this project never saw.
@@ -39,6 +40,7 @@ EFFECTS = (
 GAP = [sys.executable, '-m', 'phrii_sim_node.cli.gap']
 KEEP: Path | None = None  # --keep: sessions kept here and re-used by later runs
 JOBS = 1
+MODEL: list[str] = []  # --model: the analysis network (default: the shipped one)
 
 
 def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[str, Any]:
@@ -64,7 +66,9 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
             (kept / 'TRUTH.yaml').write_text(hidden)
     t0 = time.perf_counter()
     run = [*GAP, 'run', '--measured', str(bag), '--out', str(out), '--no-sensitivity']
-    proc = subprocess.run([*run, '--jobs', str(JOBS)], capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [*run, '--jobs', str(JOBS), *MODEL], capture_output=True, text=True, check=False
+    )
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         return {'name': name, 'error': proc.stderr.strip().splitlines()[-1:]}
@@ -197,14 +201,19 @@ def main() -> int:
     ap.add_argument('--keep', help='keep the sessions here (and re-use those kept)')
     ap.add_argument('--jobs', type=int, default=1, help='--jobs of each run')
     ap.add_argument('--rescore', nargs='+', help='re-apply the rule to these suite JSONs')
+    ap.add_argument('--model', help='analysis network YAML (default: the shipped one)')
+    ap.add_argument('--engine', choices=('core', 'winkler'), help='one kind of truth only')
     args = ap.parse_args()
     if args.rescore:
         return rescore(args.rescore)
-    global KEEP, JOBS
+    global KEEP, JOBS, MODEL
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs
+    MODEL = ['--model', str(Path(args.model).resolve())] if args.model else []
     jobs: list[tuple[str, str, int]] = []
     for e_i, engine in enumerate(('core', 'winkler')):
+        if args.engine and engine != args.engine:
+            continue
         if args.only != 'effects':
             jobs += [('none', engine, args.base + 100 * e_i + k) for k in range(args.nulls)]
         if args.only != 'null':

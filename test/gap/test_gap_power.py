@@ -16,9 +16,13 @@ EFFECT, PARAM = 'co_contraction_thickening', 'gain_m_per_nm'
 
 def test_below_power_limit_finds_nothing_and_plan_says_so(tmp_path: Path) -> None:
     out = tmp_path / 'plan'
-    rc = cli.main(['plan', '--protocol', 'tiny', '--effect', EFFECT, '--out', str(out)])
-    assert rc == 0
-    power = json.loads((out / 'power.json').read_text())['effects'][EFFECT]
+    argv = ['plan', '--protocol', 'tiny', '--effect', EFFECT, '--subjects', '1']
+    assert cli.main([*argv, '--out', str(out)]) == 0
+    rep = json.loads((out / 'power.json').read_text())
+    power = rep['effects'][EFFECT]
+    # and on another hand (test_power_on_other_hands checks the numbers)
+    assert list(rep['other_subjects']['effects']) == [EFFECT]
+    assert 'On other hands (1 drawn' in (out / 'power.md').read_text()
     limit, below = power['smallest_detectable'], power['largest_undetectable']
     assert power['parameter'] == PARAM and power['direction'] == 'above'
     assert 0.0 < below < limit < 0.006  # bracketed inside the range tried
@@ -28,3 +32,26 @@ def test_below_power_limit_finds_nothing_and_plan_says_so(tmp_path: Path) -> Non
     assert rep['_hidden']['effects'][EFFECT][PARAM] == weak < limit  # the plan: below it
     assert rep['selected'] == [] and rep['ambiguous'] == []
     assert not (tmp_path / 'out' / 'augmented_model.yaml').exists()
+
+
+def test_power_on_other_hands() -> None:
+    """``plan --subjects``: on another hand (its own model-form error) strong slip explains
+    most of the misfit and is detectable; slip near 'absent' explains less than the gate. The
+    levels go from near 'absent' (mu 0.53) to strong (mu 0.05)."""
+    from phrii_sim_node.gap.experiment import subject_power
+    from phrii_sim_node.gap.synth import protocol_named
+    from phrii_sim_node.gap.workflow import SHARE
+    from phrii_sim_node.io.config import default_model_config, load_network
+    from phrii_sim_node.io.yamlio import load_yaml
+
+    config = default_model_config()
+    net, doc = load_network(config), load_yaml(config.read_text())
+    rep = subject_power(
+        net, doc, protocol_named('tiny'), 0.002, 0.0002, 100.0, 1, 2, ['interface_slip'], seed=3
+    )
+    slip = rep['effects']['interface_slip']
+    weak, strong = slip['levels']
+    assert weak['mu'] > 0.5 > 0.06 > strong['mu']
+    assert strong['share'][0] > SHARE > weak['share'][0]
+    assert strong['detectable_on'] == 1.0 and weak['detectable_on'] == 0.0
+    assert slip['smallest_detectable'] == strong['mu'] and slip['direction'] == 'below'

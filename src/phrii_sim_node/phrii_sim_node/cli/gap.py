@@ -191,7 +191,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from ..gap.experiment import power_report, write_power
+    from ..gap.experiment import power_report, subject_power, write_power
 
     config = Path(args.model) if args.model else default_model_config()
     net = load_network(config)
@@ -208,6 +208,17 @@ def cmd_plan(args: argparse.Namespace) -> int:
         args.mocap_rate,
         effects=args.effect,
     )
+    if args.subjects:
+        rep['other_subjects'] = subject_power(
+            net,
+            load_yaml(config.read_text()),
+            protocol,
+            args.noise_rotation,
+            args.noise_position,
+            args.mocap_rate,
+            args.subjects,
+            effects=args.effect,
+        )
     text = write_power(rep, Path(args.out) if args.out else None)
     print(text, end='')
     return 0
@@ -274,6 +285,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--mocap-rate', type=float, default=100.0, help='[Hz]')
     p.add_argument(
         '--effect', action='append', default=[], help='only this effect (repeatable; default all)'
+    )
+    p.add_argument(
+        '--subjects',
+        type=int,
+        default=0,
+        help='also the power on this many other hands (each its own model-form error)',
     )
     p.add_argument('--out', help='directory for power.json and power.md')
     p.set_defaults(func=cmd_plan)

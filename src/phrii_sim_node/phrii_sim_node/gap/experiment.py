@@ -28,7 +28,8 @@ from . import catalogue
 from .data import Relative, make_points
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
 from .runner import Runner
-from .workflow import BIC_MARGIN, Result
+from .truth.subject import draw_subject, subject_network
+from .workflow import BIC_MARGIN, SHARE, Result, fit_variant
 
 #: bisection steps refining the smallest detectable magnitude between two levels
 BISECT = 4
@@ -207,6 +208,80 @@ def power_report(
     return out
 
 
+#: share of the subjects on which a magnitude must be detectable to be called detectable
+#: on other subjects
+SUBJECT_QUANTILE = 0.8
+
+
+def subject_power(
+    net: Network,
+    doc: dict[str, Any],
+    protocol: ses.Protocol,
+    noise_rot: float,
+    noise_pos: float,
+    rate: float,
+    subjects: int,
+    levels: int = 5,
+    effects: Sequence[str] = (),
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Power on other subjects: per effect and magnitude, on ``subjects`` hands drawn as
+    ``synth --subject`` draws them (:mod:`.truth.subject`, ``doc`` the analysis network's
+    document), the share of the baseline's misfit that the effect's own fit removes,
+    noise-free (the subject's own mismatch stays in the misfit, as on a real hand), and
+    the tempered evidence a session at this noise would give. A magnitude is detectable
+    on other subjects when the share reaches :data:`workflow.SHARE` and the evidence
+    :data:`BIC_MARGIN` on at least :data:`SUBJECT_QUANTILE` of them: a workflow that names
+    an effect only when it explains most of the misfit cannot name a smaller one on such
+    a hand, whatever the noise."""
+    s = design_points(net, protocol, np.array([noise_rot, noise_pos, noise_pos]), rate)
+    hands = []
+    for k in range(subjects):
+        subj = draw_subject(np.random.default_rng(seed + k))
+        hands.append(subject_network(doc, subj))
+    out: dict[str, Any] = {'subjects': subjects, 'seed': seed, 'effects': {}}
+    for e in effects or catalogue.names():
+        mag = catalogue.MAGNITUDE[e]
+        rows: list[dict[str, Any]] = []
+        for fr in np.linspace(0.15, 1.0, levels):
+            value = _magnitude(mag, float(fr))
+            shares, evid = [], []
+            for hand in hands:
+                truth = catalogue.switched_on(hand, e, {**mag.fixed, mag.param: value})
+                try:
+                    y = s.runner.run(compile_model(truth))
+                    sess = [Session(replace(s.points, y=y), s.runner)]
+                    base = fit_variant(net, sess, (), {}, None, 40, tight=True)
+                    f = fit_variant(net, sess, (e,), base.values, e, 12)
+                except SolverError:
+                    shares.append(math.nan)
+                    evid.append(math.nan)
+                    continue
+                # the noisy chi-squares would be these plus the degrees of freedom
+                dof = max(base.n_res - base.k, 1)
+                phi = max(1.0, (f.chi2 + dof) / dof)
+                shares.append(float((base.chi2 - f.chi2) / max(base.chi2, 1e-12)))
+                evid.append(float((base.chi2 - f.chi2) / phi - (f.k - base.k) * math.log(f.n_res)))
+            ok = [sh >= SHARE and ev > BIC_MARGIN for sh, ev in zip(shares, evid, strict=True)]
+            rows.append(
+                {
+                    mag.param: value,
+                    'share': shares,
+                    'tempered_evidence': evid,
+                    'detectable_on': float(np.mean(ok)),
+                }
+            )
+        hit = next((r for r in rows if r['detectable_on'] >= SUBJECT_QUANTILE), None)
+        out['effects'][e] = {
+            'parameter': mag.param,
+            'fixed': mag.fixed,
+            'levels': rows,
+            'smallest_detectable': None if hit is None else hit[mag.param],
+            'direction': 'above' if mag.strong > mag.off else 'below',
+        }
+    return out
+
+
 def _magnitude(mag: catalogue.Magnitude, fr: float) -> float:
     """The magnitude a fraction ``fr`` of the way from 'absent' to 'strong'."""
     if mag.log:
@@ -228,6 +303,23 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
             if d is not None
             else f'  {e}: not detectable up to the strongest level tried'
         )
+    other = rep.get('other_subjects')
+    if other is not None:
+        lines.append(
+            f'On other hands ({other["subjects"]} drawn as synth --subject draws them; the '
+            f'effect must explain >= 80% of the misfit on {SUBJECT_QUANTILE:.0%} of them):'
+        )
+        for e, r in other['effects'].items():
+            d = r['smallest_detectable']
+            cmp = '>=' if r['direction'] == 'above' else '<='
+            med = ', '.join(
+                f'{lv[r["parameter"]]:.4g}: {np.nanmedian(lv["share"]):.2f}' for lv in r['levels']
+            )
+            lines.append(
+                f'  {e}: detectable when {r["parameter"]} {cmp} {d:.4g} (median share {med})'
+                if d is not None
+                else f'  {e}: not detectable up to the strongest level tried (median share {med})'
+            )
     text = '\n'.join(lines) + '\n'
     if outdir is not None:
         write_text_atomic(outdir / 'power.json', json.dumps(rep, indent=1) + '\n')
