@@ -7,7 +7,9 @@
 One sweep of fifteen-point interfaces (the synthetic example map): profiles x gradients x
 bias forces x moments, at F_L = 1 N. The same configurations are solved
 
-* batched: :func:`phrii_sim_node.design.batched.solve` on all of them at once;
+* batched: :func:`phrii_sim_node.design.batched.solve` on all of them at once (its C
+  per-member Newton, ``core.kernel.plate_batch``, where built), and on its numpy reference
+  path (``compiled=False``);
 * in a loop: :func:`phrii_sim_node.core.solvers.solve_steady` on the compiled network of each
   (one compiled model per profile, warm-started in position along the sweep, with no slip
   history), on an evenly spaced
@@ -90,6 +92,20 @@ def main() -> None:
         cpus.append(time.process_time() - c0)
     best = min(walls)
     rate_batched = n / best
+    ref_walls, ref_cpus = [], []
+    for _ in range(args.repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        ref = batched.solve(geom, cv, u, compiled=False)
+        ref_walls.append(time.perf_counter() - t0)
+        ref_cpus.append(time.process_time() - c0)
+    same = bool(np.array_equal(ref.converged, res.converged))
+    held_both = ref.converged & res.converged
+    ref_diff = float(
+        np.max(
+            np.abs(ref.peak_pressure[held_both] - res.peak_pressure[held_both])
+            / ref.peak_pressure[held_both]
+        )
+    )
 
     # the loop baseline over the general solver, on an evenly spaced subset of the sweep's
     # configurations that have an equilibrium (a plate tipped off its points has none; a
@@ -139,6 +155,11 @@ def main() -> None:
     print(
         f'  median of {args.repeat}:       {n / np.median(walls):12,.0f} evaluations/s wall, '
         f'{n / min(cpus):,.0f} per CPU second (best; the machine may be shared)'
+    )
+    print(
+        f'  numpy reference:    {n / min(ref_walls):12,.0f} evaluations/s best wall, '
+        f'{n / np.median(ref_walls):,.0f} median, {n / min(ref_cpus):,.0f} per CPU second '
+        f'(same members held: {same}; peak pressure within {ref_diff:.1e})'
     )
     print(
         f'loop of solve_steady: {rate_loop:12,.1f} evaluations/s  ({len(subset)} of them in '

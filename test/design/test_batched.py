@@ -342,3 +342,44 @@ def test_warm_start_from_a_guess(write_map: Callable[..., Path], rng: np.random.
     same = bt.solve(geom, cv, u, guess=cold)  # at the solution already: no step
     assert np.all(same.iterations == 0)
     np.testing.assert_array_equal(same.pressure, cold.pressure)
+
+
+def test_compiled_path_equals_the_numpy_reference(
+    write_map: Callable[..., Path], rng: np.random.Generator
+) -> None:
+    """The C per-member Newton (core.kernel.plate_batch) and the numpy reference agree
+    member by member on random configurations that include every load term, lift-off and
+    the tipping boundary: the same members held (and given up on) after the same number of
+    iterations, the same equilibria. Together with the tests above (the default path against
+    solve_steady) this ties the reference to the general engine too."""
+    from phrii_sim_node.core import kernel
+
+    assert kernel.plate_batch_available()  # setup.sh builds the extension
+    for stack, extra in ((itf.Stack(), False), (PIECEWISE, True)):
+        models = _models(write_map, rng, 6, stack, extra)
+        geom = bt.geometry(models[0])
+        n = 600
+        cv = bt.curves(models).take(rng.integers(0, len(models), n))
+        bias = rng.uniform(0.3, 5.0, n)
+        more = {'shear': rng.uniform(-0.5, 0.5, n), 'twist': rng.uniform(-0.01, 0.01, n)}
+        # moments up to and past what the plate holds (net normal force x its half length)
+        moment = rng.choice([-1.0, 1.0], n) * rng.uniform(0.0, 1.3, n) * (bias + 1.0) * 0.025
+        u = geom.inputs(
+            bias_force=bias, external_force=1.0, external_moment=moment, **(more if extra else {})
+        )
+        ref = bt.solve(geom, cv, u, compiled=False)
+        fast = bt.solve(geom, cv, u, compiled=True)
+        assert 0 < ref.converged.sum() < n
+        assert np.any(~ref.converged & (ref.iterations > 0))  # Newton gave up on some
+        np.testing.assert_array_equal(fast.converged, ref.converged)
+        np.testing.assert_array_equal(fast.iterations, ref.iterations)
+        ok = ref.converged
+        scale = ref.pressure[ok].max()
+        np.testing.assert_allclose(
+            fast.pressure[ok], ref.pressure[ok], rtol=1e-10, atol=1e-10 * scale
+        )
+        np.testing.assert_allclose(fast.peak_pressure[ok], ref.peak_pressure[ok], rtol=1e-10)
+        t = np.abs(ref.translation[ok]).max()
+        np.testing.assert_allclose(fast.translation[ok], ref.translation[ok], atol=1e-10 * t)
+        np.testing.assert_allclose(fast.rotation[ok], ref.rotation[ok], atol=1e-10)
+        assert np.isnan(fast.pressure[~ok]).all()

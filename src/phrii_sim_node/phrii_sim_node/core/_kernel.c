@@ -996,6 +996,461 @@ done:
     return ret;
 }
 
+/* ---- design batch (issue 14) ---- */
+/* The batched design solver's rigid-plate Newton (design/batched.py, _residual,
+ * _jacobian, _gate_step and _solve_chunk), one configuration ("member") at a time: the
+ * same residual (net force and moment on the plate about its centroid), the same
+ * iteration (Newton with the shear gate's slope where a site is in the lift-off band, the
+ * structured step as fall-back, at most PB_HALVINGS halvings, stalled when no step lowers
+ * the residual or the plate turns past the tilt limit). The numpy path stays the
+ * reference; test/design/test_batched.py holds the two equal. Per site u at reference
+ * offset r (rho = R r): compression delta = r . (e_y - R^T e_y) - c_y, normal force
+ * fn(delta) >= 0 along +y, tangential spring -kt g(delta) P (c + rho - r) with the core's
+ * shear gate g (model.shear_gate: the ramp's slope where fn > 0, else 0). */
+
+#define PB_HALVINGS 6
+
+typedef struct {
+    long U, J, E;  /* sites, breakpoints per curve (0: one slope from zero), couples */
+    double w, tol, length, cos_tilt;
+    const double *r, *I0, *axes; /* r[3U], I0[9] row-major, axes[3E] */
+} PlateShared;
+
+typedef struct {
+    const double *x, *dk, *kt, *ld; /* x, dk [U J] (dk: slopes k[U] if J == 0); kt[U];
+                                       ld: load force[3], g[9] (g[k][j]), tau[E], scale */
+} PlateMember;
+
+static inline void pb_cross(const double *a, const double *b, double *o) {
+    o[0] = a[1] * b[2] - a[2] * b[1];
+    o[1] = a[2] * b[0] - a[0] * b[2];
+    o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static inline void pb_mv(const double *R, const double *v, double *o) {
+    for (int i = 0; i < 3; i++) o[i] = R[3 * i] * v[0] + R[3 * i + 1] * v[1] + R[3 * i + 2] * v[2];
+}
+
+/* A member's state (c, R) and what its residual summed over sites, in the plate's
+ * reference frame (r the sites' reference offsets): a0 = sum fn, a = sum fn r; n0 = sum kn,
+ * nr = sum kn r, nrr = sum kn r r^T (kn = d fn / d delta); t0 = sum kg, tr = sum kg r,
+ * trr = sum kg r r^T (kg = kt g, the springs as the gate leaves them); band: a site in
+ * the lift-off band (the gate's slope nonzero). As batched._residual's site sums. */
+typedef struct {
+    double c[3], R[9], res[6], nrm;
+    double a0, a[3], n0, nr[3], nrr[9], t0, tr[3], trr[9];
+    int band;
+} PlatePoint;
+
+static inline double pb_delta(const double *r, const double *R, const double *c) {
+    return r[0] * -R[3] + r[1] * (1.0 - R[4]) + r[2] * -R[5] - c[1]; /* r.(e_y - R^T e_y) - c_y */
+}
+
+/* The site's normal force and its slope (no tension: lift-off), and the gate (the core's
+ * model.shear_gate: the ramp's slope where fn > 0, else 0) and its slope. */
+static inline void pb_site(const PlateShared *s, const PlateMember *m, long u, double delta,
+                           double *fn, double *kn, double *g, double *dg) {
+    const long J = s->J;
+    const double w = s->w;
+    double rr, ss;
+    if (J == 0) {
+        ramp(delta, w, &rr, &ss);
+        *fn = m->dk[u] * rr;
+        *kn = m->dk[u] * ss;
+    } else {
+        double f = 0.0, k = 0.0;
+        for (long j = 0; j < J; j++) {
+            ramp(delta - m->x[u * J + j], w, &rr, &ss);
+            f += m->dk[u * J + j] * rr;
+            k += m->dk[u * J + j] * ss;
+        }
+        *fn = f > 0.0 ? f : 0.0;
+        *kn = f > 0.0 ? k : 0.0;
+    }
+    *g = *dg = 0.0;
+    if (*fn > 0.0) {
+        ramp(delta, w, &rr, g);
+        if (fabs(delta) < w) *dg = 0.5 / w;
+    }
+}
+
+static inline void pb_rmr(const double *R, const double *A, double *RA, double *RAR) {
+    /* RA = R A, RAR = R A R^T (A symmetric 3 x 3) */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            RA[3 * i + j] = R[3 * i] * A[j] + R[3 * i + 1] * A[3 + j] + R[3 * i + 2] * A[6 + j];
+    if (!RAR) return;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            RAR[3 * i + j] =
+                RA[3 * i] * R[3 * j] + RA[3 * i + 1] * R[3 * j + 1] + RA[3 * i + 2] * R[3 * j + 2];
+}
+
+/* e_k x-products used below: (v x e_x, v x e_y, v x e_z) */
+static inline void pb_xe(const double *v, int k, double *o) {
+    double e[3] = {0.0, 0.0, 0.0};
+    e[k] = 1.0;
+    pb_cross(v, e, o);
+}
+
+/* The residual (net force and moment on the plate about its centroid) at p->c, p->R, its
+ * norm, and the site sums for pb_jac. With fn/delta, the sites' normal forces and
+ * compressions. */
+static void pb_eval(const PlateShared *s, const PlateMember *m, PlatePoint *p, double *fn_out,
+                    double *delta_out) {
+    const double *c = p->c, *R = p->R;
+    p->a0 = p->n0 = p->t0 = 0.0;
+    for (int i = 0; i < 3; i++) p->a[i] = p->nr[i] = p->tr[i] = 0.0;
+    for (int i = 0; i < 9; i++) p->nrr[i] = p->trr[i] = 0.0;
+    p->band = 0;
+    for (long u = 0; u < s->U; u++) {
+        const double *r = s->r + 3 * u;
+        const double delta = pb_delta(r, R, c);
+        double fn, kn, g, dg;
+        pb_site(s, m, u, delta, &fn, &kn, &g, &dg);
+        if (fn_out) {
+            fn_out[u] = fn;
+            delta_out[u] = delta;
+        }
+        const double kg = m->kt[u] * g;
+        p->band |= dg != 0.0;
+        p->a0 += fn;
+        p->n0 += kn;
+        p->t0 += kg;
+        for (int i = 0; i < 3; i++) {
+            p->a[i] += fn * r[i];
+            p->nr[i] += kn * r[i];
+            p->tr[i] += kg * r[i];
+            for (int j = 0; j <= i; j++) {
+                p->nrr[3 * i + j] += kn * r[i] * r[j];
+                p->trr[3 * i + j] += kg * r[i] * r[j];
+            }
+        }
+    }
+    for (int i = 0; i < 3; i++)
+        for (int j = i + 1; j < 3; j++) {
+            p->nrr[3 * i + j] = p->nrr[3 * j + i];
+            p->trr[3 * i + j] = p->trr[3 * j + i];
+        }
+    double Rtr[3], Ra[3], Rtrr[9], Q[9], t[3];
+    pb_mv(R, p->tr, Rtr);
+    pb_mv(R, p->a, Ra);
+    pb_rmr(R, p->trr, Rtrr, Q);
+    double *res = p->res;
+    /* forces: the loads, the normal forces, the springs -kg P (c + rho - r) */
+    res[0] = m->ld[0] - (p->t0 * c[0] + Rtr[0] - p->tr[0]);
+    res[1] = m->ld[1] + p->a0;
+    res[2] = m->ld[2] - (p->t0 * c[2] + Rtr[2] - p->tr[2]);
+    /* moments: (R sum fn r) x e_y; the springs: -(R tr) x P c + (Q e_y) x e_y +
+     * sum_{j = x, z} (R trr)_j x e_j; the force loads sum_k (R g_k) x e_k */
+    const double Pc[3] = {c[0], 0.0, c[2]}, Qy[3] = {Q[1], Q[4], Q[7]};
+    double M[3];
+    pb_xe(Ra, 1, M);
+    pb_cross(Rtr, Pc, t);
+    for (int i = 0; i < 3; i++) M[i] -= t[i];
+    pb_xe(Qy, 1, t);
+    for (int i = 0; i < 3; i++) M[i] += t[i];
+    for (int j = 0; j < 3; j += 2) {
+        const double col[3] = {Rtrr[j], Rtrr[3 + j], Rtrr[6 + j]};
+        pb_xe(col, j, t);
+        for (int i = 0; i < 3; i++) M[i] += t[i];
+    }
+    for (int k = 0; k < 3; k++) {
+        double Rg[3];
+        pb_mv(R, m->ld + 3 + 3 * k, Rg);
+        pb_xe(Rg, k, t);
+        for (int i = 0; i < 3; i++) M[i] += t[i];
+    }
+    /* the core's couples tau I a / (a^T I a), I = R I0 R^T */
+    for (long e = 0; e < s->E; e++) {
+        const double *ax = s->axes + 3 * e;
+        double bv[3], h[3], Ia[3];
+        for (int i = 0; i < 3; i++) bv[i] = R[i] * ax[0] + R[3 + i] * ax[1] + R[6 + i] * ax[2];
+        pb_mv(s->I0, bv, h);
+        const double sa = bv[0] * h[0] + bv[1] * h[1] + bv[2] * h[2];
+        pb_mv(R, h, Ia);
+        for (int i = 0; i < 3; i++) M[i] += m->ld[12 + e] / sa * Ia[i];
+    }
+    double nf = 0.0, nm = 0.0;
+    for (int i = 0; i < 3; i++) {
+        res[3 + i] = M[i];
+        nf = fmax(nf, fabs(res[i]));
+        nm = fmax(nm, fabs(M[i]));
+    }
+    nm /= s->length;
+    p->nrm = nf > nm ? nf : nm;
+}
+
+/* The structured Jacobian (6 x 6 row-major; columns: translation, left rotation increment
+ * dphi, d rho = dphi x rho) at an evaluated point, as batched._jacobian; with the gate's
+ * slope (the rank-one terms of batched._gate_step) added into Jg when p->band. */
+static void pb_jac(const PlateShared *s, const PlateMember *m, const PlatePoint *p, double *Js,
+                   double *Jg) {
+    const double *c = p->c, *R = p->R;
+    double Rtr[3], Rn[3], Ra[3], Rtrr[9], Q[9], Rnrr[9], N[9];
+    pb_mv(R, p->tr, Rtr);
+    pb_mv(R, p->nr, Rn);
+    pb_mv(R, p->a, Ra);
+    pb_rmr(R, p->trr, Rtrr, Q);
+    pb_rmr(R, p->nrr, Rnrr, N);
+    memset(Js, 0, 36 * sizeof(double));
+#define JS(i, j) Js[6 * (i) + (j)]
+    /* force rows */
+    JS(0, 0) = JS(2, 2) = -p->t0;
+    JS(1, 1) = -p->n0;
+    JS(0, 4) = -Rtr[2];
+    JS(0, 5) = Rtr[1];
+    JS(2, 3) = -Rtr[1];
+    JS(2, 4) = Rtr[0];
+    JS(1, 3) = Rn[2];
+    JS(1, 5) = -Rn[0];
+    /* moment rows, translation: normal sum kn s dc_y (s = e_y x rho), springs -[R tr]x P */
+    JS(3, 1) += Rn[2];
+    JS(5, 1) += -Rn[0];
+    JS(4, 0) -= Rtr[2]; /* -(v x e_x) = (0, -v_z, v_y) */
+    JS(5, 0) += Rtr[1];
+    JS(3, 2) -= Rtr[1]; /* -(v x e_z) = (-v_y, v_x, 0) */
+    JS(4, 2) += Rtr[0];
+    /* moment rows, rotation: the arm turning, sum rho f^T - (f . rho) I */
+    double G[9];
+    for (int i = 0; i < 3; i++) {
+        G[3 * i] = -c[0] * Rtr[i] - Q[3 * i] + Rtrr[3 * i];
+        G[3 * i + 1] = Ra[i];
+        G[3 * i + 2] = -c[2] * Rtr[i] - Q[3 * i + 2] + Rtrr[3 * i + 2];
+    }
+    const double trG = G[0] + G[4] + G[8], trQ = Q[0] + Q[4] + Q[8];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) JS(3 + i, 3 + j) += G[3 * i + j] + Q[3 * i + j];
+        JS(3 + i, 3 + i) -= trG + trQ;
+    }
+    /* normal -sum kn s s^T and springs' sum kg s s^T, s = (rho_z, 0, -rho_x) */
+    const double D[9] = {Q[8] - N[8], 0.0, N[6] - Q[6], 0.0, 0.0, 0.0, N[2] - Q[2], 0.0,
+                         Q[0] - N[0]};
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) JS(3 + i, 3 + j) += D[3 * i + j];
+    /* force loads: [e_k]x [R g_k]x */
+    for (int k = 0; k < 3; k++) {
+        double Rg[3];
+        pb_mv(R, m->ld + 3 + 3 * k, Rg);
+        for (int i = 0; i < 3; i++) {
+            JS(3 + i, 3 + k) += Rg[i];
+            JS(3 + i, 3 + i) -= Rg[k];
+        }
+    }
+    /* couples: d(I a) = (-[I a]x + I [a]x) dphi, d(a^T I a) = 2 (I a x a) . dphi */
+    for (long e = 0; e < s->E; e++) {
+        const double *ax = s->axes + 3 * e;
+        double bv[3], h[3], Ia[3], IR[9], Iw[9], ds[3];
+        for (int i = 0; i < 3; i++) bv[i] = R[i] * ax[0] + R[3 + i] * ax[1] + R[6 + i] * ax[2];
+        pb_mv(s->I0, bv, h);
+        const double sa = bv[0] * h[0] + bv[1] * h[1] + bv[2] * h[2], ts = m->ld[12 + e] / sa;
+        pb_mv(R, h, Ia);
+        pb_rmr(R, s->I0, IR, Iw);
+        pb_cross(Ia, ax, ds);
+        for (int j = 0; j < 3; j++) {
+            double ej[3] = {0.0, 0.0, 0.0}, axe[3], col[3], ic[3];
+            ej[j] = 1.0;
+            pb_cross(ax, ej, axe);
+            pb_mv(Iw, axe, col);
+            pb_cross(ej, Ia, ic); /* -[I a]x e_j = e_j x I a */
+            for (int i = 0; i < 3; i++)
+                JS(3 + i, 3 + j) += ts * (col[i] + ic[i]) - (ts / sa) * Ia[i] * 2.0 * ds[j];
+        }
+    }
+#undef JS
+    if (!p->band) return;
+    /* the gate's slope: per band site, a b^T with a = (-kt dg P d, rho x that), b = d delta */
+    memcpy(Jg, Js, 36 * sizeof(double));
+    for (long u = 0; u < s->U; u++) {
+        const double *r = s->r + 3 * u;
+        const double delta = pb_delta(r, R, c);
+        double fn, kn, g, dg, rho[3], am[3];
+        pb_site(s, m, u, delta, &fn, &kn, &g, &dg);
+        if (dg == 0.0) continue;
+        pb_mv(R, r, rho);
+        const double kd = m->kt[u] * dg;
+        const double a[3] = {-kd * (c[0] + rho[0] - r[0]), 0.0, -kd * (c[2] + rho[2] - r[2])};
+        const double b[6] = {0.0, -1.0, 0.0, rho[2], 0.0, -rho[0]};
+        pb_cross(rho, a, am);
+        for (int k = 0; k < 6; k++)
+            for (int i = 0; i < 3; i++) {
+                Jg[6 * i + k] += a[i] * b[k];
+                Jg[6 * (3 + i) + k] += am[i] * b[k];
+            }
+    }
+}
+
+/* Rodrigues, as batched._exp_t: R = I + a [phi]x + b [phi]x^2. */
+static void pb_exp(const double *phi, double *E) {
+    const double th2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2], th = sqrt(th2);
+    double a, b;
+    if (th < 1e-6) {
+        a = 1.0 - th2 / 6.0;
+        b = 0.5 - th2 / 24.0;
+    } else {
+        a = sin(th) / th;
+        b = (1.0 - cos(th)) / (th * th);
+    }
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) E[3 * i + j] = b * phi[i] * phi[j];
+    const double d = 1.0 - b * th2;
+    E[0] += d;
+    E[4] += d;
+    E[8] += d;
+    E[1] -= a * phi[2];
+    E[3] += a * phi[2];
+    E[2] += a * phi[1];
+    E[6] -= a * phi[1];
+    E[5] -= a * phi[0];
+    E[7] += a * phi[0];
+}
+
+/* (c, R) moved by alpha * step (translation, left rotation). */
+static void pb_move(const double *c, const double *R, const double *step, double alpha,
+                    double *c1, double *R1) {
+    double phi[3], E[9];
+    for (int i = 0; i < 3; i++) {
+        c1[i] = c[i] + alpha * step[i];
+        phi[i] = alpha * step[3 + i];
+    }
+    pb_exp(phi, E);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            R1[3 * i + j] = E[3 * i] * R[j] + E[3 * i + 1] * R[3 + j] + E[3 * i + 2] * R[6 + j];
+}
+
+/* Solve J x = -res (6); 0 when singular or not finite. */
+static int pb_step(const double *J, const double *res, double *x) {
+    double A[36];
+    long piv[6];
+    memcpy(A, J, sizeof A);
+    for (int i = 0; i < 6; i++) x[i] = -res[i];
+    if (lu_solve(A, x, 6, piv)) return 0;
+    for (int i = 0; i < 6; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+/* Backtracking from p along step: halvings 1..PB_HALVINGS, the first whose residual falls
+ * below p's is taken into p. 1 if found. */
+static int pb_search(const PlateShared *s, const PlateMember *m, PlatePoint *p,
+                     const double *step) {
+    PlatePoint t;
+    for (int k = 1; k <= PB_HALVINGS; k++) {
+        pb_move(p->c, p->R, step, ldexp(1.0, -k), t.c, t.R);
+        pb_eval(s, m, &t, NULL, NULL);
+        if (t.nrm < p->nrm) {
+            *p = t;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* One member from (c, R), as batched._solve_chunk: status 1 converged, 2 stalled (no step
+ * lowers the residual, or the plate turned past the tilt limit), 0 out of iterations. */
+static int pb_member(const PlateShared *s, const PlateMember *m, double *c, double *R,
+                     long max_iter, long long *iterations, double *fn, double *delta) {
+    double Js[36], Jg[36], step[6], gstep[6];
+    const double scale = m->ld[12 + s->E];
+    PlatePoint p, t;
+    memcpy(p.c, c, sizeof p.c);
+    memcpy(p.R, R, sizeof p.R);
+    pb_eval(s, m, &p, NULL, NULL);
+    int status = 0;
+    for (long it = 0;; it++) {
+        if (p.nrm <= s->tol * scale) {
+            pb_eval(s, m, &p, fn, delta);
+            status = 1;
+            break;
+        }
+        if (it == max_iter) break;
+        pb_jac(s, m, &p, Js, Jg);
+        int finite = pb_step(Js, p.res, step), gate = 0;
+        if (!finite) memset(step, 0, sizeof step);
+        const double *newton = step;
+        /* with a site in the lift-off band, Newton's own step (the gate's slope included);
+         * the structured step stays the fall-back */
+        if (p.band && pb_step(Jg, p.res, gstep)) {
+            newton = gstep;
+            gate = finite = 1;
+        }
+        pb_move(p.c, p.R, newton, 1.0, t.c, t.R);
+        pb_eval(s, m, &t, NULL, NULL);
+        int better = t.nrm < p.nrm;
+        ++*iterations;
+        if (better)
+            p = t;
+        else if (finite) {
+            better = pb_search(s, m, &p, newton);
+            if (!better && gate) better = pb_search(s, m, &p, step);
+        }
+        /* past the tilt limit the plate has tipped off its points */
+        if (!better || 0.5 * (p.R[0] + p.R[4] + p.R[8] - 1.0) <= s->cos_tilt) {
+            status = 2;
+            break;
+        }
+    }
+    memcpy(c, p.c, sizeof p.c);
+    memcpy(R, p.R, sizeof p.R);
+    return status;
+}
+
+static PyObject *py_plate_batch(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[12];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7], &o[8], &o[9], &o[10], &o[11]))
+        return NULL;
+    Buf bf[12];
+    memset(bf, 0, sizeof bf);
+    PyObject *ret = NULL;
+    if (take(o[0], &bf[0], 0, 6 * 8, "plate ints") < 0) goto done;
+    const long long *ints = bf[0].b.buf;
+    const long U = (long)ints[0], J = (long)ints[1], E = (long)ints[2];
+    const long max_iter = (long)ints[3], B = (long)ints[4], n_act = (long)ints[5];
+    const long nc = J ? U * J : U, nl = 13 + E;
+    const Py_ssize_t d = 8;
+    if (take(o[1], &bf[1], 0, (4 + 3 * U + 9 + 3 * E) * d, "plate shared") < 0 ||
+        take(o[2], &bf[2], 0, (J ? B * nc : 0) * d, "plate x") < 0 ||
+        take(o[3], &bf[3], 0, B * nc * d, "plate dk") < 0 ||
+        take(o[4], &bf[4], 0, B * U * d, "plate kt") < 0 ||
+        take(o[5], &bf[5], 0, B * nl * d, "plate loads") < 0 ||
+        take(o[6], &bf[6], 0, n_act * 8, "plate active") < 0 ||
+        take(o[7], &bf[7], 1, B * 3 * d, "plate c") < 0 ||
+        take(o[8], &bf[8], 1, B * 9 * d, "plate R") < 0 ||
+        take(o[9], &bf[9], 1, B * U * d, "plate fn") < 0 ||
+        take(o[10], &bf[10], 1, B * U * d, "plate delta") < 0 ||
+        take(o[11], &bf[11], 1, B * 2 * 8, "plate iterations/status") < 0)
+        goto done;
+    const long long *act = bf[6].b.buf;
+    for (long i = 0; i < n_act; i++)
+        if (act[i] < 0 || act[i] >= B) {
+            PyErr_Format(PyExc_ValueError, "kernel: plate member %lld out of range", act[i]);
+            goto done;
+        }
+    const double *sh = bf[1].b.buf;
+    PlateShared s = {U, J, E, sh[0], sh[1], sh[2], sh[3], sh + 4, sh + 4 + 3 * U,
+                     sh + 13 + 3 * U};
+    const double *x = bf[2].b.buf, *dk = bf[3].b.buf, *kt = bf[4].b.buf, *ld = bf[5].b.buf;
+    double *c = bf[7].b.buf, *R = bf[8].b.buf, *fn = bf[9].b.buf, *delta = bf[10].b.buf;
+    long long *st = bf[11].b.buf; /* iterations[B], then status[B] */
+    Py_BEGIN_ALLOW_THREADS;
+    for (long i = 0; i < n_act; i++) {
+        const long b = (long)act[i];
+        PlateMember m = {J ? x + b * nc : NULL, dk + b * nc, kt + b * U, ld + b * nl};
+        st[B + b] = pb_member(&s, &m, c + 3 * b, R + 9 * b, max_iter, st + b, fn + U * b,
+                              delta + U * b);
+    }
+    Py_END_ALLOW_THREADS;
+    Py_INCREF(Py_None);
+    ret = Py_None;
+done:
+    for (int k = 0; k < 12; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"newton", py_newton, METH_VARARGS,
      "newton(ints, stat, inp, q, lam, F, K, C, site, tension, tol, max_iter) -> "
@@ -1009,6 +1464,9 @@ static PyMethodDef methods[] = {
     {"sequence", py_sequence, METH_VARARGS,
      "sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter, Q, "
      "LAM, OUT, start) -> (row, status): static 2D solves of a quasi-static sequence"},
+    {"plate_batch", py_plate_batch, METH_VARARGS,
+     "plate_batch(ints, shared, x, dk, kt, loads, active, c, R, fn, delta, iterations_status) "
+     "-> None: the design sweep's rigid-plate equilibria of the active members, one at a time"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {

@@ -445,3 +445,44 @@ def forces(
     vv = None if v is None else np.ascontiguousarray(v, dtype=float)
     _c.forces(lay.ints, lay.stat, inp, qq, vv, friction == 'clip', F, K, C, site, tension)
     return _forces(out, N, U, kd, v is not None)
+
+
+# ---- design batch (issue 14) ----
+def plate_batch_available() -> bool:
+    """Whether the built kernel has the design sweep's rigid-plate batch (``plate_batch``)."""
+    return _c is not None and hasattr(_c, 'plate_batch')
+
+
+def plate_batch(
+    shared: FloatArray,
+    sizes: tuple[int, int, int, int],
+    curves: tuple[FloatArray, FloatArray, FloatArray],
+    loads: FloatArray,
+    active: NDArray[np.int64],
+    state: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Equilibria of rigid-plate members in C (``design.batched``'s Newton, per member).
+
+    ``sizes`` (U sites, J breakpoints or 0 for one slope, E couples, max iterations);
+    ``shared`` (w [m], tol, plate size [m], cos of the tilt limit, site offsets r (U, 3)
+    [m], inertia-like tensor (3, 3) [m^2], couple axes (E, 3)); per member (B, batch
+    first): ``curves`` = (x, dk, kt): (B, U, J) breakpoints [m] and slope increments
+    [N/m] (``dk`` (B, U) slopes when J = 0), (B, U) tangential stiffness [N/m]; ``loads``
+    (B, 13 + E): total load force (3) [N], g (3, 3) [N m], couples tau (E) [N m], residual
+    scale. ``state`` = (c (B, 3) [m], R (B, 3, 3), fn (B, U) [N], delta (B, U) [m]), all
+    float64 C-contiguous, solved in place from (c, R) for the ``active`` members (fn, delta
+    written where converged). Returns their iterations and status (B,): 1 converged, 2
+    stalled, 0 out of iterations."""
+    assert _c is not None
+    B = len(loads)
+    n_u, n_j, n_e, max_iter = sizes
+    ints = np.array([n_u, n_j, n_e, max_iter, B, len(active)], dtype=np.int64)
+    st = np.zeros((2, B), dtype=np.int64)
+    f64 = [np.ascontiguousarray(a, dtype=float) for a in (shared, *curves, loads)]
+    act = np.ascontiguousarray(active, dtype=np.int64)
+    for a in state:
+        if a.dtype != np.float64 or not a.flags.c_contiguous or len(a) != B:
+            msg = 'plate_batch: state arrays must be float64, C-contiguous, one row per member'
+            raise ValueError(msg)
+    _c.plate_batch(ints, *f64, act, *state, st)
+    return st[0], st[1]

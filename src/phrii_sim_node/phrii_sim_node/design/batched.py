@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..core import kernel
 from ..core.curves import PiecewiseLinear, ramp, ramp_slope
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.model import Model, normal_curve, shear_gate
@@ -711,6 +712,7 @@ def solve(
     tol: float = 1e-12,
     max_iter: int = MAX_ITER,
     strict: bool = False,
+    compiled: bool | None = None,
 ) -> BatchResult:
     """Equilibria of a batch: curves ``cv`` (B configurations) under inputs ``u`` (B, I).
 
@@ -720,7 +722,9 @@ def solve(
     load). ``tol`` bounds the net force [N] and the net moment over the plate's size [N],
     relative to the load. Members without an equilibrium (the load tips the plate off its
     points, or pulls it away) come back with ``converged`` False and NaN fields; with
-    ``strict`` a :class:`SolverError` says which.
+    ``strict`` a :class:`SolverError` says which. ``compiled`` (default: where built) runs
+    the same iteration per member in C (:func:`~phrii_sim_node.core.kernel.plate_batch`);
+    False keeps this module's numpy reference.
     """
     u = np.asarray(u, dtype=float)
     B = len(cv)
@@ -756,6 +760,14 @@ def solve(
     hopeless = _unsupportable(geom, u)
     stalled |= hopeless
     pending: NDArray[np.int64] | None = np.flatnonzero(~hopeless) if hopeless.any() else None
+    if compiled and not kernel.plate_batch_available():
+        msg = 'batched solve: compiled=True, but the C kernel with plate_batch is not built'
+        raise ConfigError(msg)
+    if kernel.plate_batch_available() if compiled is None else compiled:
+        at = np.arange(B) if pending is None else pending
+        iterations, status = _solve_compiled(geom, sh, cv, u, at, (c, R, fn, delta), tol, max_iter)
+        converged = status == 1
+        pending = at[:0]
     while pending is None or len(pending):
         n = B if pending is None else len(pending)
         left = max_iter - (0 if pending is None else int(iterations[pending].max()))
@@ -794,6 +806,43 @@ def solve(
         )
         raise SolverError(msg)
     return out
+
+
+def _solve_compiled(
+    geom: Geometry,
+    sh: _Shared,
+    cv: Curves,
+    u: FloatArray,
+    active: NDArray[np.int64],
+    state: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    tol: float,
+    max_iter: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`_solve_chunk`'s iteration per member in C for the ``active`` members, in place
+    on ``state`` (c, R, fn, delta batch first), with the curves and loads batch first as
+    :meth:`_Sys.make` forms them. Returns iterations and status (1 converged)."""
+    linear = cv.x.shape[2] == 1 and not np.any(cv.x)
+    uf = u[:, geom.force_input]  # (B, L)
+    moments = u[:, geom.moment_input]  # (B, E)
+    loads = np.empty((len(u), 13 + len(sh.axes)))
+    loads[:, :3] = np.einsum('bl,lk->bk', uf, geom.force_dir)
+    dr = geom.force_dir[:, :, None] * geom.force_r[:, None, :]  # g[k, j] = sum dir_lk r_lj u_l
+    loads[:, 3:12] = np.einsum('bl,lm->bm', uf, dr.reshape(-1, 9))
+    loads[:, 12:-1] = geom.moment_sign[None, :] * moments
+    loads[:, -1] = 1.0 + np.abs(uf).sum(1) + np.abs(moments).sum(1) / sh.length
+    shared = np.concatenate(
+        [
+            [sh.w, tol, sh.length, math.cos(MAX_TILT_RAD)],
+            sh.r.ravel(),
+            sh.inertia.ravel(),
+            sh.axes.ravel(),
+        ]
+    )
+    n_j = 0 if linear else cv.x.shape[2]
+    x = np.zeros(0) if linear else cv.x
+    dk = cv.dk[:, :, 0] if linear else cv.dk
+    sizes = (geom.n_sites, n_j, len(sh.axes), max_iter)
+    return kernel.plate_batch(shared, sizes, (x, dk, cv.kt), loads, active, state)
 
 
 def _unsupportable(geom: Geometry, u: FloatArray) -> BoolArray:
