@@ -1011,14 +1011,16 @@ done:
 #define PB_HALVINGS 6
 
 typedef struct {
-    long U, J, E;  /* sites, breakpoints per curve (0: one slope from zero), couples */
+    long U, J, E;  /* sites, breakpoints per curve (>= 1), couples */
     double w, tol, length, cos_tilt;
     const double *r, *I0, *axes; /* r[3U], I0[9] row-major, axes[3E] */
+    const double *rr;             /* r r^T per site, lower triangle (xx, yx, yy, zx, zy, zz) */
 } PlateShared;
 
 typedef struct {
-    const double *x, *dk, *kt, *ld; /* x, dk [U J] (dk: slopes k[U] if J == 0); kt[U];
+    const double *x, *dk, *kt, *ld; /* x, dk [U J] breakpoints, slope increments; kt[U];
                                        ld: load force[3], g[9] (g[k][j]), tau[E], scale */
+    double t0, tr[3], trr[9]; /* sum kt, sum kt r, sum kt r r^T: every spring engaged */
 } PlateMember;
 
 static inline void pb_cross(const double *a, const double *b, double *o) {
@@ -1040,7 +1042,16 @@ typedef struct {
     double c[3], R[9], res[6], nrm;
     double a0, a[3], n0, nr[3], nrr[9], t0, tr[3], trr[9];
     int band;
+    double *fn, *delta; /* the sites' normal forces and compressions (U each) */
 } PlatePoint;
+
+/* p takes t's state; t keeps p's site buffers for its next trial */
+static inline void pb_take(PlatePoint *p, PlatePoint *t) {
+    double *fn = p->fn, *delta = p->delta;
+    *p = *t;
+    t->fn = fn;
+    t->delta = delta;
+}
 
 static inline double pb_delta(const double *r, const double *R, const double *c) {
     return r[0] * -R[3] + r[1] * (1.0 - R[4]) + r[2] * -R[5] - c[1]; /* r.(e_y - R^T e_y) - c_y */
@@ -1052,21 +1063,14 @@ static inline void pb_site(const PlateShared *s, const PlateMember *m, long u, d
                            double *fn, double *kn, double *g, double *dg) {
     const long J = s->J;
     const double w = s->w;
-    double rr, ss;
-    if (J == 0) {
-        ramp(delta, w, &rr, &ss);
-        *fn = m->dk[u] * rr;
-        *kn = m->dk[u] * ss;
-    } else {
-        double f = 0.0, k = 0.0;
-        for (long j = 0; j < J; j++) {
-            ramp(delta - m->x[u * J + j], w, &rr, &ss);
-            f += m->dk[u * J + j] * rr;
-            k += m->dk[u * J + j] * ss;
-        }
-        *fn = f > 0.0 ? f : 0.0;
-        *kn = f > 0.0 ? k : 0.0;
+    double rr, ss, f = 0.0, k = 0.0;
+    for (long j = 0; j < J; j++) {
+        ramp(delta - m->x[u * J + j], w, &rr, &ss);
+        f += m->dk[u * J + j] * rr;
+        k += m->dk[u * J + j] * ss;
     }
+    *fn = f > 0.0 ? f : 0.0; /* no tension: lift-off */
+    *kn = f > 0.0 ? k : 0.0;
     *g = *dg = 0.0;
     if (*fn > 0.0) {
         ramp(delta, w, &rr, g);
@@ -1096,42 +1100,81 @@ static inline void pb_xe(const double *v, int k, double *o) {
 /* The residual (net force and moment on the plate about its centroid) at p->c, p->R, its
  * norm, and the site sums for pb_jac. With fn/delta, the sites' normal forces and
  * compressions. */
-static void pb_eval(const PlateShared *s, const PlateMember *m, PlatePoint *p, double *fn_out,
-                    double *delta_out) {
+/* sum_u w_u r_u (3) and sum_u w_u r_u r_u^T (9) added into v, vv (lower triangle) */
+static inline void pb_sums(const PlateShared *s, long u, double wt, double *v, double *vv) {
+    const double *r = s->r + 3 * u, *q = s->rr + 6 * u;
+    v[0] += wt * r[0];
+    v[1] += wt * r[1];
+    v[2] += wt * r[2];
+    vv[0] += wt * q[0];
+    vv[3] += wt * q[1];
+    vv[4] += wt * q[2];
+    vv[6] += wt * q[3];
+    vv[7] += wt * q[4];
+    vv[8] += wt * q[5];
+}
+
+static inline void pb_mirror(double *vv) {
+    vv[1] = vv[3];
+    vv[2] = vv[6];
+    vv[5] = vv[7];
+}
+
+/* The springs' sums with every one engaged (gate 1): a member in firm contact uses them as
+ * they are (batched._Sys's kts, ktr, ktrr). */
+static void pb_springs(const PlateShared *s, PlateMember *m) {
+    m->t0 = 0.0;
+    memset(m->tr, 0, sizeof m->tr);
+    memset(m->trr, 0, sizeof m->trr);
+    for (long u = 0; u < s->U; u++) {
+        m->t0 += m->kt[u];
+        pb_sums(s, u, m->kt[u], m->tr, m->trr);
+    }
+    pb_mirror(m->trr);
+}
+
+/* The residual (net force and moment on the plate about its centroid) at p->c, p->R, its
+ * norm, the site sums for pb_jac, and the sites' normal forces and compressions. */
+static void pb_eval(const PlateShared *s, const PlateMember *m, PlatePoint *p) {
     const double *c = p->c, *R = p->R;
-    p->a0 = p->n0 = p->t0 = 0.0;
-    for (int i = 0; i < 3; i++) p->a[i] = p->nr[i] = p->tr[i] = 0.0;
-    for (int i = 0; i < 9; i++) p->nrr[i] = p->trr[i] = 0.0;
+    double kg[s->U];
+    int firm = 1; /* every gate 1 */
+    p->a0 = p->n0 = 0.0;
+    for (int i = 0; i < 3; i++) p->a[i] = p->nr[i] = 0.0;
+    for (int i = 0; i < 9; i++) p->nrr[i] = 0.0;
     p->band = 0;
     for (long u = 0; u < s->U; u++) {
         const double *r = s->r + 3 * u;
         const double delta = pb_delta(r, R, c);
         double fn, kn, g, dg;
         pb_site(s, m, u, delta, &fn, &kn, &g, &dg);
-        if (fn_out) {
-            fn_out[u] = fn;
-            delta_out[u] = delta;
-        }
-        const double kg = m->kt[u] * g;
+        p->fn[u] = fn;
+        p->delta[u] = delta;
+        kg[u] = m->kt[u] * g;
+        firm &= g == 1.0;
         p->band |= dg != 0.0;
         p->a0 += fn;
+        p->a[0] += fn * r[0];
+        p->a[1] += fn * r[1];
+        p->a[2] += fn * r[2];
         p->n0 += kn;
-        p->t0 += kg;
-        for (int i = 0; i < 3; i++) {
-            p->a[i] += fn * r[i];
-            p->nr[i] += kn * r[i];
-            p->tr[i] += kg * r[i];
-            for (int j = 0; j <= i; j++) {
-                p->nrr[3 * i + j] += kn * r[i] * r[j];
-                p->trr[3 * i + j] += kg * r[i] * r[j];
-            }
-        }
+        pb_sums(s, u, kn, p->nr, p->nrr);
     }
-    for (int i = 0; i < 3; i++)
-        for (int j = i + 1; j < 3; j++) {
-            p->nrr[3 * i + j] = p->nrr[3 * j + i];
-            p->trr[3 * i + j] = p->trr[3 * j + i];
+    pb_mirror(p->nrr);
+    if (firm) {
+        p->t0 = m->t0;
+        memcpy(p->tr, m->tr, sizeof p->tr);
+        memcpy(p->trr, m->trr, sizeof p->trr);
+    } else { /* the gate releases the springs of sites near or past lift-off */
+        p->t0 = 0.0;
+        memset(p->tr, 0, sizeof p->tr);
+        memset(p->trr, 0, sizeof p->trr);
+        for (long u = 0; u < s->U; u++) {
+            p->t0 += kg[u];
+            pb_sums(s, u, kg[u], p->tr, p->trr);
         }
+        pb_mirror(p->trr);
+    }
     double Rtr[3], Ra[3], Rtrr[9], Q[9], t[3];
     pb_mv(R, p->tr, Rtr);
     pb_mv(R, p->a, Ra);
@@ -1332,35 +1375,41 @@ static int pb_step(const double *J, const double *res, double *x) {
 }
 
 /* Backtracking from p along step: halvings 1..PB_HALVINGS, the first whose residual falls
- * below p's is taken into p. 1 if found. */
-static int pb_search(const PlateShared *s, const PlateMember *m, PlatePoint *p,
+ * below p's is taken into p (t: scratch). 1 if found. */
+static int pb_search(const PlateShared *s, const PlateMember *m, PlatePoint *p, PlatePoint *t,
                      const double *step) {
-    PlatePoint t;
     for (int k = 1; k <= PB_HALVINGS; k++) {
-        pb_move(p->c, p->R, step, ldexp(1.0, -k), t.c, t.R);
-        pb_eval(s, m, &t, NULL, NULL);
-        if (t.nrm < p->nrm) {
-            *p = t;
+        pb_move(p->c, p->R, step, ldexp(1.0, -k), t->c, t->R);
+        pb_eval(s, m, t);
+        if (t->nrm < p->nrm) {
+            pb_take(p, t);
             return 1;
         }
     }
     return 0;
 }
 
-/* One member from (c, R), as batched._solve_chunk: status 1 converged, 2 stalled (no step
- * lowers the residual, or the plate turned past the tilt limit), 0 out of iterations. */
-static int pb_member(const PlateShared *s, const PlateMember *m, double *c, double *R,
+/* One member from (c, R), as batched._solve_chunk: status 1 converged (fn, delta written),
+ * 2 stalled (no step lowers the residual, or the plate turned past the tilt limit), 0 out
+ * of iterations. */
+static int pb_member(const PlateShared *s, PlateMember *m, double *c, double *R,
                      long max_iter, long long *iterations, double *fn, double *delta) {
-    double Js[36], Jg[36], step[6], gstep[6];
+    double Js[36], Jg[36], step[6], gstep[6], buf[4 * s->U];
     const double scale = m->ld[12 + s->E];
     PlatePoint p, t;
+    p.fn = buf;
+    p.delta = buf + s->U;
+    t.fn = buf + 2 * s->U;
+    t.delta = buf + 3 * s->U;
+    pb_springs(s, m);
     memcpy(p.c, c, sizeof p.c);
     memcpy(p.R, R, sizeof p.R);
-    pb_eval(s, m, &p, NULL, NULL);
+    pb_eval(s, m, &p);
     int status = 0;
     for (long it = 0;; it++) {
         if (p.nrm <= s->tol * scale) {
-            pb_eval(s, m, &p, fn, delta);
+            memcpy(fn, p.fn, s->U * sizeof(double));
+            memcpy(delta, p.delta, s->U * sizeof(double));
             status = 1;
             break;
         }
@@ -1376,14 +1425,14 @@ static int pb_member(const PlateShared *s, const PlateMember *m, double *c, doub
             gate = finite = 1;
         }
         pb_move(p.c, p.R, newton, 1.0, t.c, t.R);
-        pb_eval(s, m, &t, NULL, NULL);
+        pb_eval(s, m, &t);
         int better = t.nrm < p.nrm;
         ++*iterations;
         if (better)
-            p = t;
+            pb_take(&p, &t);
         else if (finite) {
-            better = pb_search(s, m, &p, newton);
-            if (!better && gate) better = pb_search(s, m, &p, step);
+            better = pb_search(s, m, &p, &t, newton);
+            if (!better && gate) better = pb_search(s, m, &p, &t, step);
         }
         /* past the tilt limit the plate has tipped off its points */
         if (!better || 0.5 * (p.R[0] + p.R[4] + p.R[8] - 1.0) <= s->cos_tilt) {
@@ -1409,10 +1458,15 @@ static PyObject *py_plate_batch(PyObject *self, PyObject *args) {
     const long long *ints = bf[0].b.buf;
     const long U = (long)ints[0], J = (long)ints[1], E = (long)ints[2];
     const long max_iter = (long)ints[3], B = (long)ints[4], n_act = (long)ints[5];
-    const long nc = J ? U * J : U, nl = 13 + E;
+    const long nc = U * J, nl = 13 + E;
     const Py_ssize_t d = 8;
+    if (U < 1 || J < 1 || E < 0 || B < 0 || n_act < 0 || n_act > B) {
+        PyErr_Format(PyExc_ValueError, "kernel: plate sizes U %ld, J %ld, E %ld, B %ld, %ld active",
+                     U, J, E, B, n_act);
+        goto done;
+    }
     if (take(o[1], &bf[1], 0, (4 + 3 * U + 9 + 3 * E) * d, "plate shared") < 0 ||
-        take(o[2], &bf[2], 0, (J ? B * nc : 0) * d, "plate x") < 0 ||
+        take(o[2], &bf[2], 0, B * nc * d, "plate x") < 0 ||
         take(o[3], &bf[3], 0, B * nc * d, "plate dk") < 0 ||
         take(o[4], &bf[4], 0, B * U * d, "plate kt") < 0 ||
         take(o[5], &bf[5], 0, B * nl * d, "plate loads") < 0 ||
@@ -1430,19 +1484,36 @@ static PyObject *py_plate_batch(PyObject *self, PyObject *args) {
             goto done;
         }
     const double *sh = bf[1].b.buf;
+    double *rr = malloc((size_t)(6 * U + 1) * sizeof(double));
+    if (!rr) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (long u = 0; u < U; u++) {
+        const double *r = sh + 4 + 3 * u;
+        double *q = rr + 6 * u;
+        q[0] = r[0] * r[0];
+        q[1] = r[1] * r[0];
+        q[2] = r[1] * r[1];
+        q[3] = r[2] * r[0];
+        q[4] = r[2] * r[1];
+        q[5] = r[2] * r[2];
+    }
     PlateShared s = {U, J, E, sh[0], sh[1], sh[2], sh[3], sh + 4, sh + 4 + 3 * U,
-                     sh + 13 + 3 * U};
+                     sh + 13 + 3 * U, rr};
     const double *x = bf[2].b.buf, *dk = bf[3].b.buf, *kt = bf[4].b.buf, *ld = bf[5].b.buf;
     double *c = bf[7].b.buf, *R = bf[8].b.buf, *fn = bf[9].b.buf, *delta = bf[10].b.buf;
     long long *st = bf[11].b.buf; /* iterations[B], then status[B] */
     Py_BEGIN_ALLOW_THREADS;
     for (long i = 0; i < n_act; i++) {
         const long b = (long)act[i];
-        PlateMember m = {J ? x + b * nc : NULL, dk + b * nc, kt + b * U, ld + b * nl};
+        PlateMember m = {x + b * nc, dk + b * nc, kt + b * U, ld + b * nl, 0.0,
+                         {0.0}, {0.0}};
         st[B + b] = pb_member(&s, &m, c + 3 * b, R + 9 * b, max_iter, st + b, fn + U * b,
                               delta + U * b);
     }
     Py_END_ALLOW_THREADS;
+    free(rr);
     Py_INCREF(Py_None);
     ret = Py_None;
 done:

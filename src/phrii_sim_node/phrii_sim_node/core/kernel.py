@@ -463,11 +463,11 @@ def plate_batch(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Equilibria of rigid-plate members in C (``design.batched``'s Newton, per member).
 
-    ``sizes`` (U sites, J breakpoints or 0 for one slope, E couples, max iterations);
+    ``sizes`` (U sites, J >= 1 breakpoints per curve, E couples, max iterations);
     ``shared`` (w [m], tol, plate size [m], cos of the tilt limit, site offsets r (U, 3)
     [m], inertia-like tensor (3, 3) [m^2], couple axes (E, 3)); per member (B, batch
     first): ``curves`` = (x, dk, kt): (B, U, J) breakpoints [m] and slope increments
-    [N/m] (``dk`` (B, U) slopes when J = 0), (B, U) tangential stiffness [N/m]; ``loads``
+    [N/m], (B, U) tangential stiffness [N/m]; ``loads``
     (B, 13 + E): total load force (3) [N], g (3, 3) [N m], couples tau (E) [N m], residual
     scale. ``state`` = (c (B, 3) [m], R (B, 3, 3), fn (B, U) [N], delta (B, U) [m]), all
     float64 C-contiguous, solved in place from (c, R) for the ``active`` members (fn, delta
@@ -476,6 +476,9 @@ def plate_batch(
     assert _c is not None
     B = len(loads)
     n_u, n_j, n_e, max_iter = sizes
+    if n_j < 1:
+        msg = f'plate_batch: curves need at least one breakpoint, got {n_j}'
+        raise ValueError(msg)
     ints = np.array([n_u, n_j, n_e, max_iter, B, len(active)], dtype=np.int64)
     st = np.zeros((2, B), dtype=np.int64)
     f64 = [np.ascontiguousarray(a, dtype=float) for a in (shared, *curves, loads)]

@@ -821,7 +821,6 @@ def _solve_compiled(
     """:func:`_solve_chunk`'s iteration per member in C for the ``active`` members, in place
     on ``state`` (c, R, fn, delta batch first), with the curves and loads batch first as
     :meth:`_Sys.make` forms them. Returns iterations and status (1 converged)."""
-    linear = cv.x.shape[2] == 1 and not np.any(cv.x)
     uf = u[:, geom.force_input]  # (B, L)
     moments = u[:, geom.moment_input]  # (B, E)
     loads = np.empty((len(u), 13 + len(sh.axes)))
@@ -838,11 +837,9 @@ def _solve_compiled(
             sh.axes.ravel(),
         ]
     )
-    n_j = 0 if linear else cv.x.shape[2]
-    x = np.zeros(0) if linear else cv.x
-    dk = cv.dk[:, :, 0] if linear else cv.dk
-    sizes = (geom.n_sites, n_j, len(sh.axes), max_iter)
-    return kernel.plate_batch(shared, sizes, (x, dk, cv.kt), loads, active, state)
+    # a one-slope pad (x = 0) goes through the breakpoint sum too: the same values as k ramp
+    sizes = (geom.n_sites, cv.x.shape[2], len(sh.axes), max_iter)
+    return kernel.plate_batch(shared, sizes, (cv.x, cv.dk, cv.kt), loads, active, state)
 
 
 def _unsupportable(geom: Geometry, u: FloatArray) -> BoolArray:
