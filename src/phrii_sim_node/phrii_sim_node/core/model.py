@@ -761,6 +761,16 @@ def shear_gate(delta: FloatArray, on: NDArray[np.bool_], w: float) -> tuple[Floa
     return g, dg
 
 
+def lift_off(
+    f_raw: FloatArray, k_raw: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Paper §2.1.2 condition check, on any batch shape: the normal force [N] is never
+    negative (a site that would pull has lifted off: force and slope [N/m] zero); and where
+    the site is on (``f_raw > 0``, what :func:`shear_gate` takes)."""
+    on = f_raw > 0.0
+    return np.where(on, f_raw, 0.0), np.where(on, k_raw, 0.0), on
+
+
 def normal_curve(
     x: FloatArray, xs: FloatArray, dks: FloatArray, w: float, axis: int = -1
 ) -> tuple[FloatArray, FloatArray]:
@@ -834,9 +844,7 @@ def evaluate(
     # inside the smoothing band the gate itself moves with the compression
     kn = kn + np.where(np.abs(delta) < w, 0.5 / w, 0.0) * f_gated
     # paper §2.1.2 condition check: the normal force is never negative (lift-off)
-    on = fn_raw > 0.0
-    fn = np.where(on, fn_raw, 0.0)
-    kn = np.where(on, kn, 0.0)
+    fn, kn, on = lift_off(fn_raw, kn)
     # the tangential unit acts only in contact: a lifted site carries no shear, with or
     # without a friction limit; the gate follows the normal curve's smoothing band so the
     # force stays continuous where the skin leaves the pad

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..core import kernel
 from ..core.curves import PiecewiseLinear, ramp, ramp_slope
 from ..core.errors import ConfigError, InputError, SolverError
-from ..core.model import Model, normal_curve, shear_gate
+from ..core.model import Model, lift_off, normal_curve, shear_gate
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -476,7 +476,7 @@ def _residual(sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray) -> tuple[Float
     else:
         assert s.x is not None and s.dk is not None
         # the core's curves; the core's check: no tension (lift-off)
-        fn = np.maximum(normal_curve(delta, s.x, s.dk, w, axis=0)[0], 0.0)
+        fn = lift_off(*normal_curve(delta, s.x, s.dk, w, axis=0))[0]
     A = sh.r1.T @ fn  # sum fn r (3), sum fn
     # the core's law: a lifted site's tangential spring is released (the gate's slope,
     # nonzero only inside the +-w lift-off band, is :func:`_gate_step`'s). A member with
@@ -557,8 +557,7 @@ def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> _Jac:
         kn = s.k * ramp_slope(delta, w)
     else:
         assert s.x is not None and s.dk is not None
-        f_el, k_el = normal_curve(delta, s.x, s.dk, w, axis=0)
-        kn = k_el * (f_el > 0.0)
+        kn = lift_off(*normal_curve(delta, s.x, s.dk, w, axis=0))[1]
     An = sh.r1.T @ kn  # sum kn r (3), sum kn
     D = _sym(sh.rr.T @ kn)
     D -= pt.ktrr  # sum (kn - kt) r r^T
