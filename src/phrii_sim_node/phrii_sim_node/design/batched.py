@@ -13,6 +13,11 @@ tensor ``I``), vectorised over a batch of configurations (different curves and i
 Inside, the batch is the last axis of every array (see the SoA section below); the
 residual and Jacobian are closed forms in a few sums over sites. Tests hold it equal to
 ``solve_steady`` on random cases and its Jacobian equal to central differences.
+
+This numpy path is the reference; where the extension is built, :func:`solve` runs the
+same iteration per configuration in C (:func:`~phrii_sim_node.core.kernel.plate_batch`,
+about 2-3x faster per CPU second), held equal to it member by member (the same members
+held and given up on, after the same iterations) by ``test/design/test_batched.py``.
 """
 
 from __future__ import annotations
