@@ -1009,6 +1009,8 @@ done:
  * shear gate g (model.shear_gate: the ramp's slope where fn > 0, else 0). */
 
 #define PB_HALVINGS 6
+/* per-site scratch lives on the stack (5 U doubles per member) */
+#define PB_MAX_SITES 4096
 
 typedef struct {
     long U, J, E;  /* sites, breakpoints per curve (>= 1), couples */
@@ -1460,7 +1462,7 @@ static PyObject *py_plate_batch(PyObject *self, PyObject *args) {
     const long max_iter = (long)ints[3], B = (long)ints[4], n_act = (long)ints[5];
     const long nc = U * J, nl = 13 + E;
     const Py_ssize_t d = 8;
-    if (U < 1 || J < 1 || E < 0 || B < 0 || n_act < 0 || n_act > B) {
+    if (U < 1 || U > PB_MAX_SITES || J < 1 || E < 0 || B < 0 || n_act < 0 || n_act > B) {
         PyErr_Format(PyExc_ValueError, "kernel: plate sizes U %ld, J %ld, E %ld, B %ld, %ld active",
                      U, J, E, B, n_act);
         goto done;

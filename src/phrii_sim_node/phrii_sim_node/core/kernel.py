@@ -448,9 +448,14 @@ def forces(
 
 
 # ---- design batch (issue 14) ----
-def plate_batch_available() -> bool:
-    """Whether the built kernel has the design sweep's rigid-plate batch (``plate_batch``)."""
-    return _c is not None and hasattr(_c, 'plate_batch')
+#: sites per plate the C batch takes (its per-site scratch is on the stack; as _kernel.c)
+PLATE_MAX_SITES = 4096
+
+
+def plate_batch_available(n_sites: int = 1) -> bool:
+    """Whether the built kernel has the design sweep's rigid-plate batch (``plate_batch``)
+    for plates of ``n_sites`` sites."""
+    return _c is not None and hasattr(_c, 'plate_batch') and 1 <= n_sites <= PLATE_MAX_SITES
 
 
 def plate_batch(

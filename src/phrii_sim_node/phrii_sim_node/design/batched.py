@@ -764,10 +764,14 @@ def solve(
     hopeless = _unsupportable(geom, u)
     stalled |= hopeless
     pending: NDArray[np.int64] | None = np.flatnonzero(~hopeless) if hopeless.any() else None
-    if compiled and not kernel.plate_batch_available():
-        msg = 'batched solve: compiled=True, but the C kernel with plate_batch is not built'
+    in_c = kernel.plate_batch_available(geom.n_sites)
+    if compiled and not in_c:
+        msg = (
+            f'batched solve: compiled=True, but the C kernel with plate_batch is not built or '
+            f'does not take {geom.n_sites} sites (at most {kernel.PLATE_MAX_SITES})'
+        )
         raise ConfigError(msg)
-    if kernel.plate_batch_available() if compiled is None else compiled:
+    if in_c if compiled is None else compiled:
         at = np.arange(B) if pending is None else pending
         iterations, status = _solve_compiled(geom, sh, cv, u, at, (c, R, fn, delta), tol, max_iter)
         converged = status == 1
