@@ -13,6 +13,11 @@ tensor ``I``), vectorised over a batch of configurations (different curves and i
 Inside, the batch is the last axis of every array (see the SoA section below); the
 residual and Jacobian are closed forms in a few sums over sites. Tests hold it equal to
 ``solve_steady`` on random cases and its Jacobian equal to central differences.
+
+This numpy path is the reference; where the extension is built, :func:`solve` runs the
+same iteration per configuration in C (:func:`~phrii_sim_node.core.kernel.plate_batch`,
+about 2-3x faster per CPU second), held equal to it member by member (the same members
+held and given up on, after the same iterations) by ``test/design/test_batched.py``.
 """
 
 from __future__ import annotations
@@ -24,9 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..core import kernel
 from ..core.curves import PiecewiseLinear, ramp, ramp_slope
 from ..core.errors import ConfigError, InputError, SolverError
-from ..core.model import Model, normal_curve, shear_gate
+from ..core.model import Model, lift_off, normal_curve, shear_gate
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -475,7 +481,7 @@ def _residual(sh: _Shared, s: _Sys, c: FloatArray, R: FloatArray) -> tuple[Float
     else:
         assert s.x is not None and s.dk is not None
         # the core's curves; the core's check: no tension (lift-off)
-        fn = np.maximum(normal_curve(delta, s.x, s.dk, w, axis=0)[0], 0.0)
+        fn = lift_off(*normal_curve(delta, s.x, s.dk, w, axis=0))[0]
     A = sh.r1.T @ fn  # sum fn r (3), sum fn
     # the core's law: a lifted site's tangential spring is released (the gate's slope,
     # nonzero only inside the +-w lift-off band, is :func:`_gate_step`'s). A member with
@@ -556,8 +562,7 @@ def _jacobian(sh: _Shared, s: _Sys, pt: _Point) -> _Jac:
         kn = s.k * ramp_slope(delta, w)
     else:
         assert s.x is not None and s.dk is not None
-        f_el, k_el = normal_curve(delta, s.x, s.dk, w, axis=0)
-        kn = k_el * (f_el > 0.0)
+        kn = lift_off(*normal_curve(delta, s.x, s.dk, w, axis=0))[1]
     An = sh.r1.T @ kn  # sum kn r (3), sum kn
     D = _sym(sh.rr.T @ kn)
     D -= pt.ktrr  # sum (kn - kt) r r^T
@@ -711,6 +716,7 @@ def solve(
     tol: float = 1e-12,
     max_iter: int = MAX_ITER,
     strict: bool = False,
+    compiled: bool | None = None,
 ) -> BatchResult:
     """Equilibria of a batch: curves ``cv`` (B configurations) under inputs ``u`` (B, I).
 
@@ -720,7 +726,9 @@ def solve(
     load). ``tol`` bounds the net force [N] and the net moment over the plate's size [N],
     relative to the load. Members without an equilibrium (the load tips the plate off its
     points, or pulls it away) come back with ``converged`` False and NaN fields; with
-    ``strict`` a :class:`SolverError` says which.
+    ``strict`` a :class:`SolverError` says which. ``compiled`` (default: where built) runs
+    the same iteration per member in C (:func:`~phrii_sim_node.core.kernel.plate_batch`);
+    False keeps this module's numpy reference.
     """
     u = np.asarray(u, dtype=float)
     B = len(cv)
@@ -756,6 +764,18 @@ def solve(
     hopeless = _unsupportable(geom, u)
     stalled |= hopeless
     pending: NDArray[np.int64] | None = np.flatnonzero(~hopeless) if hopeless.any() else None
+    in_c = kernel.plate_batch_available(geom.n_sites)
+    if compiled and not in_c:
+        msg = (
+            f'batched solve: compiled=True, but the C kernel with plate_batch is not built or '
+            f'does not take {geom.n_sites} sites (at most {kernel.PLATE_MAX_SITES})'
+        )
+        raise ConfigError(msg)
+    if in_c if compiled is None else compiled:
+        at = np.arange(B) if pending is None else pending
+        iterations, status = _solve_compiled(geom, sh, cv, u, at, (c, R, fn, delta), tol, max_iter)
+        converged = status == 1
+        pending = at[:0]
     while pending is None or len(pending):
         n = B if pending is None else len(pending)
         left = max_iter - (0 if pending is None else int(iterations[pending].max()))
@@ -794,6 +814,40 @@ def solve(
         )
         raise SolverError(msg)
     return out
+
+
+def _solve_compiled(
+    geom: Geometry,
+    sh: _Shared,
+    cv: Curves,
+    u: FloatArray,
+    active: NDArray[np.int64],
+    state: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    tol: float,
+    max_iter: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`_solve_chunk`'s iteration per member in C for the ``active`` members, in place
+    on ``state`` (c, R, fn, delta batch first), with the curves and loads batch first as
+    :meth:`_Sys.make` forms them. Returns iterations and status (1 converged)."""
+    uf = u[:, geom.force_input]  # (B, L)
+    moments = u[:, geom.moment_input]  # (B, E)
+    loads = np.empty((len(u), 13 + len(sh.axes)))
+    loads[:, :3] = np.einsum('bl,lk->bk', uf, geom.force_dir)
+    dr = geom.force_dir[:, :, None] * geom.force_r[:, None, :]  # g[k, j] = sum dir_lk r_lj u_l
+    loads[:, 3:12] = np.einsum('bl,lm->bm', uf, dr.reshape(-1, 9))
+    loads[:, 12:-1] = geom.moment_sign[None, :] * moments
+    loads[:, -1] = 1.0 + np.abs(uf).sum(1) + np.abs(moments).sum(1) / sh.length
+    shared = np.concatenate(
+        [
+            [sh.w, tol, sh.length, math.cos(MAX_TILT_RAD)],
+            sh.r.ravel(),
+            sh.inertia.ravel(),
+            sh.axes.ravel(),
+        ]
+    )
+    # a one-slope pad (x = 0) goes through the breakpoint sum too: the same values as k ramp
+    sizes = (geom.n_sites, cv.x.shape[2], len(sh.axes), max_iter)
+    return kernel.plate_batch(shared, sizes, (cv.x, cv.dk, cv.kt), loads, active, state)
 
 
 def _unsupportable(geom: Geometry, u: FloatArray) -> BoolArray:
