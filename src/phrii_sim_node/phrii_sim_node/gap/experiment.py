@@ -257,11 +257,14 @@ def subject_power(
                     shares.append(math.nan)
                     evid.append(math.nan)
                     continue
-                # the noisy chi-squares would be these plus the degrees of freedom
+                # a fit that ends worse than the baseline is scored at 'off', as the workflow
+                # does (workflow.at_least_off); the noisy chi-squares would be these plus
+                # the degrees of freedom
+                drop = max(base.chi2 - f.chi2, 0.0)
                 dof = max(base.n_res - base.k, 1)
-                phi = max(1.0, (f.chi2 + dof) / dof)
-                shares.append(float((base.chi2 - f.chi2) / max(base.chi2, 1e-12)))
-                evid.append(float((base.chi2 - f.chi2) / phi - (f.k - base.k) * math.log(f.n_res)))
+                phi = max(1.0, (base.chi2 - drop + dof) / dof)
+                shares.append(float(drop / max(base.chi2, 1e-12)))
+                evid.append(float(drop / phi - (f.k - base.k) * math.log(f.n_res)))
             ok = [sh >= SHARE and ev > BIC_MARGIN for sh, ev in zip(shares, evid, strict=True)]
             rows.append(
                 {
