@@ -291,3 +291,50 @@ def test_update_reuses_sensitivities_until_the_point_moves(
     assert c.peak_pressure_std == pytest.approx(
         c.pressure_std[int(np.argmax(estimate(model, far).pressure))]
     )
+
+
+def test_compiled_refresh_and_check_equal_the_numpy_definition(
+    net: Network, calibrated: tuple[Model, un.Sources]
+) -> None:
+    """The refresh in one C call (kernel.sensitivities) and the per-input check in C
+    (kernel.uncertainty_check) against the numpy path that defines them: G and the
+    breakpoint check to 1e-9 at loads with a site lifted, slipping, near a breakpoint and
+    in firm contact (and with an effect source), and the same flags, refreshes and stds
+    over a swept sequence through lift-off."""
+    model, srcs = calibrated
+    aug = net.with_effect('series_compliance', stiffness_n_per_m=3000.0)
+    object.__setattr__(
+        aug.effects['series_compliance'], 'ci95', {'stiffness_n_per_m': (2000.0, 4500.0)}
+    )
+    m_aug = compile_model(aug)
+    cases = [(model, srcs), (m_aug, un.build_sources(m_aug, un.Settings(torque_std_nm=0.02)))]
+    for m, s in cases:
+        prop = un.Propagator(m, s)
+        assert prop._kernel  # the compiled path is the one under test
+        for tq in (0.3, 0.6, 0.15, -0.5):
+            eq = solve_steady(m, m.inputs({**PRE, 'mcp_torque': tq}))
+            fast = prop.sensitivities(eq, 1e-3)
+            ref = prop.sensitivities(eq, 1e-3, kernel=False)
+            scale = np.abs(ref.G).max()
+            np.testing.assert_allclose(fast.G, ref.G, rtol=0.0, atol=1e-9 * scale)
+            assert fast.state == ref.state
+            assert fast.kink_ratio is not None and ref.kink_ratio is not None
+            np.testing.assert_allclose(fast.kink_ratio, ref.kink_ratio, rtol=1e-9)
+    compiled, python = un.Propagator(model, srcs), un.Propagator(model, srcs)
+    python._kernel = False
+    eq = solve_steady(model, model.inputs({**PRE, 'mcp_torque': 0.15}))
+    refreshes, flagged = 0, 0
+    for i in range(120):
+        u = model.inputs({**PRE, 'mcp_torque': 0.15 + 0.1 * math.sin(2 * math.pi * i / 120)})
+        eq = solve_steady(model, u, guess=eq, history=eq.history, dt=1e-3)
+        e = estimate(model, eq)
+        before = compiled.sensitivity, python.sensitivity
+        a, b = compiled.update(eq, e, 1e-3), python.update(eq, e, 1e-3)
+        assert (compiled.sensitivity is not before[0]) == (python.sensitivity is not before[1])
+        refreshes += compiled.sensitivity is not before[0]
+        np.testing.assert_array_equal(a.site_first_order, b.site_first_order)
+        assert a.peak_ambiguous == b.peak_ambiguous
+        assert a.peak_pressure_std == pytest.approx(b.peak_pressure_std, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(stds(a), stds(b), rtol=1e-9, atol=1e-15)
+        flagged += bool(a.site_first_order.any())
+    assert refreshes > 5 and 0 < flagged < 120  # the sweep crosses zones and flags

@@ -996,6 +996,333 @@ done:
     return ret;
 }
 
+/* ---- uncertainty (issue 16) ---- */
+
+/* LU factorisation of A (D*D) in place with partial pivoting (rows swapped as lu_solve
+ * swaps them, kept in piv); 0 ok, 1 singular. unc_lu_apply then solves for any b. */
+static int unc_lu_factor(double *A, long D, long *piv) {
+    for (long k = 0; k < D; k++) {
+        long p = k;
+        double best = fabs(A[k * D + k]);
+        for (long i = k + 1; i < D; i++)
+            if (fabs(A[i * D + k]) > best) {
+                best = fabs(A[i * D + k]);
+                p = i;
+            }
+        if (best == 0.0) return 1;
+        piv[k] = p;
+        if (p != k)
+            for (long c = 0; c < D; c++) {
+                double t = A[k * D + c];
+                A[k * D + c] = A[p * D + c];
+                A[p * D + c] = t;
+            }
+        double inv = 1.0 / A[k * D + k];
+        for (long i = k + 1; i < D; i++) {
+            double f = A[i * D + k] * inv;
+            A[i * D + k] = f;
+            if (f == 0.0) continue;
+            for (long c = k + 1; c < D; c++) A[i * D + c] -= f * A[k * D + c];
+        }
+    }
+    return 0;
+}
+
+static void unc_lu_apply(const double *LU, long D, const long *piv, double *b) {
+    /* the swaps first: L's rows are stored as permuted by all of them */
+    for (long k = 0; k < D; k++) {
+        double t = b[k];
+        b[k] = b[piv[k]];
+        b[piv[k]] = t;
+    }
+    for (long k = 0; k < D; k++)
+        for (long i = k + 1; i < D; i++) b[i] -= LU[i * D + k] * b[k];
+    for (long k = D - 1; k >= 0; k--) {
+        double s = b[k];
+        for (long c = k + 1; c < D; c++) s -= LU[k * D + c] * b[c];
+        b[k] = s / LU[k * D + k];
+    }
+}
+
+/* The site outputs of one evaluation's per-site fields, as Propagator._site_rows:
+ * normal force, compression, friction margin mu fn - |f_trial| (0 where mu is infinite),
+ * tangential displacement (U kd, site-major). */
+static void unc_site_rows(const Net *z, const double *site, double *y) {
+    const long U = z->U, kd = z->d - 1;
+    const double *delta = site, *fn = site + U, *trial = site + (2 + kd) * U;
+    const double *ut = site + (2 + 2 * kd) * U;
+    for (long u = 0; u < U; u++) {
+        double tr = 0.0;
+        for (long k = 0; k < kd; k++) tr += trial[u * kd + k] * trial[u * kd + k];
+        tr = kd == 1 ? fabs(trial[u]) : sqrt(tr);
+        y[u] = fn[u];
+        y[U + u] = delta[u];
+        y[2 * U + u] = isfinite(z->mu[u]) ? z->mu[u] * fn[u] - tr : 0.0;
+        for (long k = 0; k < kd; k++) y[3 * U + u * kd + k] = ut[u * kd + k];
+    }
+}
+
+/* One 2D attachment's translation (x, y) and rotation in its bone frame, as finish_core:
+ * ids its k nodes, ref (centroid x, y, k centred points), R the bone row. */
+static void unc_pose_2d(const double *q, const long long *ids, long k, const double *ref,
+                        const double *R, double *out) {
+    double cx = 0.0, cy = 0.0, cross = 0.0, dot = 0.0;
+    for (long i = 0; i < k; i++) {
+        double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
+        cx += x * R[0] + y * R[2];
+        cy += x * R[1] + y * R[3];
+    }
+    cx /= (double)k;
+    cy /= (double)k;
+    for (long i = 0; i < k; i++) {
+        double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
+        double px = x * R[0] + y * R[2] - cx, py = x * R[1] + y * R[3] - cy;
+        cross += ref[2 + 2 * i] * py - ref[3 + 2 * i] * px;
+        dot += ref[2 + 2 * i] * px + ref[3 + 2 * i] * py;
+    }
+    out[0] = cx - ref[0];
+    out[1] = cy - ref[1];
+    out[2] = atan2(cross, dot);
+}
+
+/* Doubles unc_sensitivities writes for n sources and R = 6A + 3U + U kd output rows:
+ * A (D D), dq (N n), Y (R n), jac (d (3U + U kd)), J_pose (6A N), and the nominal
+ * evaluation's F (N), per-site fields ((2 + 3 kd) U) and segment tensions (S). */
+static Py_ssize_t unc_out_len(const Net *z, long A, long n) {
+    const long kd = z->d - 1, ns = 3 * z->U + z->U * kd;
+    return z->D * z->D + z->N * n + (6 * A + ns) * n + z->d * ns + 6 * A * z->N +
+           z->N + (2 + 3 * kd) * z->U + z->S;
+}
+
+/* sensitivities(ints, stat, inp, q, lam, stats, inps, steps, aints, astat, bone, qstep,
+ *               out) -> status (0, or 1: singular KKT matrix)
+ * One refresh of Propagator.sensitivities (2D) at a solved (q, lam) with no re-solve:
+ * the nominal evaluation (inp: the solve's input buffer with the updated history) and its
+ * KKT matrix A; per source j one evaluation of its model (stats[j], inps[j]: the layout
+ * and input buffer at z = steps[j], same ints) for the columns of dr/dz and of the site
+ * outputs' dy/dz|q; dq/dz = -A^-1 dr/dz (one factorisation); the site outputs' d/dq from
+ * d evaluations moving every site node along one axis by qstep; the attachment poses'
+ * Jacobian J_pose by moving each attachment node along each axis. Y = dy/dz (per unit z):
+ * translation (3A: x, y, 0), rotation (3A: 0, 0, angle), then the site outputs
+ * (unc_site_rows); layout of out: unc_out_len. */
+static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[3], *oq, *olam, *ostats, *oinps, *osteps, *oai, *oas, *obone, *oout;
+    double qstep;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOdO", &o[0], &o[1], &o[2], &oq, &olam, &ostats,
+                          &oinps, &osteps, &oai, &oas, &obone, &qstep, &oout))
+        return NULL;
+    Buf bf[3], bq = {0}, bl = {0}, bs = {0}, ba = {0}, bas = {0}, bb = {0}, bo = {0};
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL, *fs = NULL, *fi = NULL;
+    double *mem = NULL;
+    long *piv = NULL;
+    Net z;
+    long nbones, nref;
+    if (load_net(o, bf, &z) < 0) goto done;
+    if (z.d != 2) {
+        PyErr_SetString(PyExc_ValueError, "kernel: sensitivities cover 2D networks");
+        goto done;
+    }
+    const long N = z.N, D = z.D, U = z.U, d = z.d, kd = d - 1, ns = 3 * U + U * kd;
+    const long nsite = (2 + 3 * kd) * U;
+    fs = PySequence_Fast(ostats, "kernel: stats must be a sequence");
+    fi = fs ? PySequence_Fast(oinps, "kernel: inps must be a sequence") : NULL;
+    if (!fi) goto done;
+    const long n = (long)PySequence_Fast_GET_SIZE(fs);
+    if (PySequence_Fast_GET_SIZE(fi) != n) {
+        PyErr_SetString(PyExc_ValueError, "kernel: stats and inps differ in length");
+        goto done;
+    }
+    if (take(oq, &bq, 0, 8 * N, "q") < 0) goto done;
+    if (take(olam, &bl, 0, 8 * z.m, "lam") < 0) goto done;
+    if (take(osteps, &bs, 0, 8 * n, "steps") < 0) goto done;
+    if (take(oai, &ba, 0, 8 * 2, "aints") < 0) goto done;
+    if (check_attachments(&z, &ba, &nbones, &nref) < 0) goto done;
+    if (take(oas, &bas, 0, 8 * (U + nref), "astat") < 0) goto done;
+    if (take(obone, &bb, 0, 8 * 6 * nbones, "bone") < 0) goto done;
+    const long long *ai = (const long long *)ba.b.buf;
+    const long A = (long)ai[0], R6 = 6 * A;
+    if (take(oout, &bo, 1, 8 * unc_out_len(&z, A, n), "out") < 0) goto done;
+    const double *q = (const double *)bq.b.buf, *lam = (const double *)bl.b.buf;
+    const double *steps = (const double *)bs.b.buf, *bone = (const double *)bb.b.buf;
+    const double *as = (const double *)bas.b.buf;
+    double *KKT = (double *)bo.b.buf, *dq = KKT + D * D, *Y = dq + N * n, *jac = Y + (R6 + ns) * n;
+    double *Jp = jac + d * ns, *F0 = Jp + R6 * N, *site0 = F0 + N, *tension0 = site0 + nsite;
+    /* work: F, K, C, site, tension, r, A (residual's), LU, s0, rows, column, qc, pose */
+    const size_t nw = (size_t)(2 * N + 2 * N * N + nsite + z.S + D + 2 * D * D + 2 * ns + D + N +
+                               3 * A + 3);
+    mem = (double *)malloc(sizeof(double) * nw);
+    piv = (long *)malloc(sizeof(long) * (size_t)(D > 0 ? D : 1));
+    if (!mem || !piv) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *F = mem, *K = F + N, *C = K + N * N, *site = C + N * N, *tension = site + nsite;
+    double *r = tension + z.S, *Aw = r + D, *LU = Aw + D * D, *s0 = LU + D * D, *rows = s0 + ns;
+    double *col = rows + ns, *qc = col + D, *pose0 = qc + N;
+    Work wk = {F, K, C, site, tension, NULL, r, Aw};
+    residual(&z, q, lam, &wk, 1);
+    memcpy(KKT, Aw, sizeof(double) * D * D);
+    memcpy(LU, Aw, sizeof(double) * D * D);
+    memcpy(site0, site, sizeof(double) * nsite);
+    memcpy(tension0, tension, sizeof(double) * z.S);
+    unc_site_rows(&z, site, s0);
+    memcpy(F0, F, sizeof(double) * N);
+    if (unc_lu_factor(LU, D, piv)) {
+        ret = PyLong_FromLong(1);
+        goto done;
+    }
+    for (long j = 0; j < n; j++) {
+        PyObject *oj[3] = {o[0], PySequence_Fast_GET_ITEM(fs, j), PySequence_Fast_GET_ITEM(fi, j)};
+        Buf bj[3];
+        memset(bj, 0, sizeof(bj));
+        Net zj;
+        int bad = load_net(oj, bj, &zj) < 0;
+        if (!bad && (zj.N != N || zj.U != U || zj.m != z.m)) {
+            PyErr_SetString(PyExc_ValueError, "kernel: a source's layout differs in size");
+            bad = 1;
+        }
+        if (!bad) {
+            evaluate(&zj, q, NULL, F, K, NULL, site, tension);
+            unc_site_rows(&zj, site, rows);
+        }
+        for (int k = 0; k < 3; k++)
+            if (bj[k].held) PyBuffer_Release(&bj[k].b);
+        if (bad) goto done;
+        const double h = steps[j];
+        for (long k = 0; k < N; k++) col[k] = -(F[k] - F0[k]) / h;
+        for (long k = N; k < D; k++) col[k] = 0.0;
+        unc_lu_apply(LU, D, piv, col);
+        for (long k = 0; k < N; k++) dq[k * n + j] = col[k];
+        for (long k = 0; k < ns; k++) Y[(R6 + k) * n + j] = (rows[k] - s0[k]) / h;
+    }
+    /* the site outputs along each axis of their own site node */
+    for (long c = 0; c < d; c++) {
+        memcpy(qc, q, sizeof(double) * N);
+        for (long u = 0; u < U; u++) qc[z.site_node[u] * d + c] = q[z.site_node[u] * d + c] + qstep;
+        evaluate(&z, qc, NULL, F, K, NULL, site, tension);
+        unc_site_rows(&z, site, rows);
+        for (long k = 0; k < ns; k++) {
+            double g = (rows[k] - s0[k]) / qstep;
+            long u = k < 3 * U ? k % U : (k - 3 * U) / kd;
+            const double *dqr = dq + (z.site_node[u] * d + c) * n;
+            jac[c * ns + k] = g;
+            for (long j = 0; j < n; j++) Y[(R6 + k) * n + j] += g * dqr[j];
+        }
+    }
+    /* the attachment poses: each node of each attachment along each axis */
+    memset(Jp, 0, sizeof(double) * R6 * N);
+    long pos = 2;
+    const double *ref = as + U;
+    for (long a = 0; a < A; a++) {
+        long b = (long)ai[pos], k = (long)ai[pos + 1];
+        const long long *ids = ai + pos + 2;
+        unc_pose_2d(q, ids, k, ref, bone + 6 * b, pose0);
+        memcpy(qc, q, sizeof(double) * N);
+        for (long i = 0; i < k; i++)
+            for (long c = 0; c < d; c++) {
+                long dof = 2 * (long)ids[i] + c;
+                double p[3];
+                qc[dof] = q[dof] + qstep;
+                unc_pose_2d(qc, ids, k, ref, bone + 6 * b, p);
+                qc[dof] = q[dof];
+                Jp[(3 * a) * N + dof] = (p[0] - pose0[0]) / qstep;
+                Jp[(3 * a + 1) * N + dof] = (p[1] - pose0[1]) / qstep;
+                Jp[(3 * (A + a) + 2) * N + dof] = (p[2] - pose0[2]) / qstep;
+            }
+        ref += 2 + 2 * k;
+        pos += 2 + k;
+    }
+    for (long rr = 0; rr < R6; rr++)
+        for (long j = 0; j < n; j++) {
+            double s = 0.0;
+            for (long k = 0; k < N; k++) s += Jp[rr * N + k] * dq[k * n + j];
+            Y[rr * n + j] = s;
+        }
+    ret = PyLong_FromLong(0);
+done:
+    for (int k = 0; k < 3; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    Buf *held[] = {&bq, &bl, &bs, &ba, &bas, &bb, &bo};
+    for (int k = 0; k < 7; k++)
+        if (held[k]->held) PyBuffer_Release(&held[k]->b);
+    Py_XDECREF(fs);
+    Py_XDECREF(fi);
+    free(mem);
+    free(piv);
+    return ret;
+}
+
+/* unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd,
+ *           check) -> (stale, top, ties)
+ * Propagator.update's per-input work besides a refresh (U sites, kd tangents each):
+ * stale (with check) when a contact state differs from ref_state (int64) or a site
+ * coordinate (delta, then ut site-major) lies outside box (lo: U + U kd, then hi); else
+ * the per-site FirstOrder flags into flags (int64 U), as Propagator._flags: contact
+ * transition where |delta| < thr[0..U), slip transition where fn > 0 and
+ * |mu fn - |trial|| < thr[U..2U) (mu: thr[2U..3U)), else thr[3U..4U) (the refresh's
+ * curve-kink flag); the peak's site (the first highest pressure) and how many other
+ * sites are within gap[top, i] of it. */
+static PyObject *py_unc_check(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[11];
+    long kd;
+    int check;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOlp", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &o[9], &o[10], &kd, &check))
+        return NULL;
+    Buf bf[11];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    if (take(o[0], &bf[0], 0, 0, "delta") < 0) goto done;
+    const long U = (long)(bf[0].b.len / 8), nc = U + U * kd;
+    const Py_ssize_t need[11] = {8 * U, 8 * U,      8 * U * kd, 8 * U * kd, 8 * U,     8 * U,
+                                 8 * U, 8 * 2 * nc, 8 * 4 * U,  8 * U * U,  8 * U};
+    const char *what[11] = {"delta", "fn",  "trial", "ut",  "pressure", "state",
+                            "ref_state", "box", "thr", "gap", "flags"};
+    for (int k = 1; k < 11; k++)
+        if (take(o[k], &bf[k], k == 10, need[k], what[k]) < 0) goto done;
+    const double *delta = (const double *)bf[0].b.buf, *fn = (const double *)bf[1].b.buf;
+    const double *trial = (const double *)bf[2].b.buf, *ut = (const double *)bf[3].b.buf;
+    const double *p = (const double *)bf[4].b.buf, *box = (const double *)bf[7].b.buf;
+    const double *thr = (const double *)bf[8].b.buf, *gap = (const double *)bf[9].b.buf;
+    const long long *st = (const long long *)bf[5].b.buf, *ref = (const long long *)bf[6].b.buf;
+    long long *flags = (long long *)bf[10].b.buf;
+    if (check) {
+        int stale = 0;
+        for (long u = 0; u < U && !stale; u++) stale = st[u] != ref[u];
+        for (long k = 0; k < nc && !stale; k++) {
+            double v = k < U ? delta[k] : ut[k - U];
+            stale = v < box[k] || v > box[nc + k];
+        }
+        if (stale) {
+            ret = Py_BuildValue("iii", 1, 0, 0);
+            goto done;
+        }
+    }
+    long top = 0, ties = 0;
+    for (long u = 0; u < U; u++) {
+        double tr = 0.0;
+        for (long k = 0; k < kd; k++) tr += trial[u * kd + k] * trial[u * kd + k];
+        tr = kd == 1 ? fabs(trial[u]) : sqrt(tr);
+        if (fabs(delta[u]) < thr[u])
+            flags[u] = 1; /* FirstOrder.CONTACT_TRANSITION */
+        else if (fn[u] > 0.0 && fabs(thr[2 * U + u] * fn[u] - tr) < thr[U + u])
+            flags[u] = 2; /* SLIP_TRANSITION */
+        else
+            flags[u] = (long long)thr[3 * U + u];
+        if (p[u] > p[top]) top = u;
+    }
+    for (long u = 0; u < U; u++)
+        if (u != top && p[top] - p[u] < gap[top * U + u]) ties++;
+    ret = Py_BuildValue("ili", 0, top, ties);
+done:
+    for (int k = 0; k < 11; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"newton", py_newton, METH_VARARGS,
      "newton(ints, stat, inp, q, lam, F, K, C, site, tension, tol, max_iter) -> "
@@ -1009,6 +1336,12 @@ static PyMethodDef methods[] = {
     {"sequence", py_sequence, METH_VARARGS,
      "sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter, Q, "
      "LAM, OUT, start) -> (row, status): static 2D solves of a quasi-static sequence"},
+    {"unc_sensitivities", py_unc_sensitivities, METH_VARARGS,
+     "unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, aints, astat, bone, "
+     "qstep, out) -> status: one first-order uncertainty refresh (2D)"},
+    {"unc_check", py_unc_check, METH_VARARGS,
+     "unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd, "
+     "check) -> (stale, top, ties): the per-input staleness check and flags"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {

@@ -445,3 +445,114 @@ def forces(
     vv = None if v is None else np.ascontiguousarray(v, dtype=float)
     _c.forces(lay.ints, lay.stat, inp, qq, vv, friction == 'clip', F, K, C, site, tension)
     return _forces(out, N, U, kd, v is not None)
+
+
+# ---- uncertainty (issue 16)
+
+
+@dataclass(frozen=True)
+class Refresh:
+    """One first-order refresh from :func:`sensitivities` (views of one output buffer).
+
+    ``y`` rows: translation (3A: x, y, 0) [m], rotation (3A: 0, 0, angle) [rad], then
+    the site outputs (normal force, compression, friction margin, tangential
+    displacement; as ``uncertainty.Sensitivity``), per unit of each source's ``z``."""
+
+    kkt: FloatArray  # (D, D) the KKT matrix at the point
+    dq: FloatArray  # (N, n_src) dq/dz [m per unit z]
+    y: FloatArray  # (6A + 3U + U kd, n_src) dy/dz
+    jac: FloatArray  # (d, 3U + U kd) the site outputs' derivative along their node's axes
+    j_pose: FloatArray  # (6A, N) the poses' Jacobian
+    forces: Forces  # the nominal evaluation at the point (K and C not kept)
+
+
+def sensitivity_input(
+    model: Model, prep: Prepared, slip: FloatArray, relax: FloatArray, factor: FloatArray
+) -> FloatArray:
+    """A static evaluation's input buffer, for :func:`sensitivities`' ``inp`` and ``inps``."""
+    return _inputs(prep, slip, relax, factor, np.zeros(2 * model.n_dof + 1))
+
+
+def sensitivities(
+    model: Model,
+    prep: Prepared,
+    q: FloatArray,
+    lam: FloatArray,
+    inp: FloatArray,
+    stats: list[FloatArray],
+    inps: list[FloatArray],
+    steps: FloatArray,
+    q_step: float,
+) -> Refresh | None:
+    """``Propagator.sensitivities``' evaluations and solve in one call into C (2D): the
+    nominal evaluation at ``(q, lam)`` from ``inp`` (:func:`sensitivity_input` of the
+    nominal model), one per source from ``stats[j]``, ``inps[j]`` (its model and inputs
+    at ``z = steps[j]``; the same ``ints`` layout as ``model``), the site outputs' and
+    poses' derivatives by steps of ``q_step`` [m]. None: the KKT matrix is singular."""
+    assert _c is not None and model.dim == 2
+    lay = layout(model, 0.0)
+    aints, astat = _attachment_layout(model)
+    N, U, S, n = lay.N, lay.U, lay.S, len(stats)
+    D, A, ns, nsite = N + lay.m, len(model.attachment_names), 4 * U, 5 * U
+    out = np.empty(D * D + N * n + (6 * A + ns) * n + 2 * ns + 6 * A * N + N + nsite + S)
+    status = _c.unc_sensitivities(
+        lay.ints,
+        lay.stat,
+        inp,
+        q,
+        lam,
+        stats,
+        inps,
+        steps,
+        aints,
+        astat,
+        _bone_row(prep),
+        q_step,
+        out,
+    )
+    if status:
+        return None
+    o = np.cumsum([0, D * D, N * n, (6 * A + ns) * n, 2 * ns, 6 * A * N])
+    site = o[5] + N
+    f0 = Forces(
+        f=out[o[5] : site],
+        K=None,
+        C=None,
+        delta=out[site : site + U],
+        fn=out[site + U : site + 2 * U],
+        ft=out[site + 2 * U : site + 3 * U].reshape(U, 1),
+        f_trial=out[site + 3 * U : site + 4 * U].reshape(U, 1),
+        ut=out[site + 4 * U : site + 5 * U].reshape(U, 1),
+        tension=out[site + nsite :],
+    )
+    return Refresh(
+        out[: o[1]].reshape(D, D),
+        out[o[1] : o[2]].reshape(N, n),
+        out[o[2] : o[3]].reshape(6 * A + ns, n),
+        out[o[3] : o[4]].reshape(2, ns),
+        out[o[4] : o[5]].reshape(6 * A, N),
+        f0,
+    )
+
+
+def uncertainty_check(
+    f: Forces,
+    pressure: FloatArray,
+    state: NDArray[np.int64],
+    refs: tuple[NDArray[Any], ...],
+    flags: NDArray[np.int64],
+    check: bool,
+) -> tuple[int, int, int]:
+    """``Propagator.update``'s per-input check in C (any dimension; arrays C-contiguous,
+    else :class:`BufferError`) at forces ``f``, pressures (U,) [Pa] and contact states:
+    ``(1, 0, 0)`` where ``check`` and the operating point left the refresh's range, else
+    ``(0, top, ties)`` with the per-site flags written into ``flags``, the highest
+    pressure's site and how many others are within the gap of it. ``refs``: the refresh's
+    states (U,), range (lo, then hi), thresholds (4U: delta, margin, mu, kink flag) and
+    pressure gaps (U, U) [Pa] (the ``_c.unc_check`` docstring)."""
+    assert _c is not None
+    kd = f.ut.shape[1]
+    out: tuple[int, int, int] = _c.unc_check(
+        f.delta, f.fn, f.f_trial, f.ut, pressure, state, *refs, flags, kd, check
+    )
+    return out

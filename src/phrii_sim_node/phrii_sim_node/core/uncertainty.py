@@ -37,8 +37,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erfc
 
+from .backend import Backend
 from .calibration import dorsal_tissue_modulus, overrides_from_map
 from .errors import ConfigError, InputError
+from .kernel import layout as kernel_layout
+from .kernel import sensitivities as kernel_sensitivities
+from .kernel import sensitivity_input as kernel_input
+from .kernel import uncertainty_check as kernel_check
 from .model import Forces, Model, Prepared, compile_model, contact_states
 from .network import Network
 from .outputs import Estimate, _attachments, _attachments_2d
@@ -380,6 +385,18 @@ class Propagator:
             else:
                 msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
                 raise ConfigError(msg)
+        self._step_array = np.array(self._steps)
+        # a refresh in one call into the compiled kernel (2D) where every source's model
+        # has the nominal one's layout; else the numpy path (any backend)
+        self._kernel = backend is Backend.COMPILED and model.dim == 2
+        self._stats: list[FloatArray | None] = []
+        if self._kernel:
+            ints = kernel_layout(model, 0.0).ints
+            for mz in self._models:
+                lay = None if mz is None else kernel_layout(mz, 0.0)
+                if lay is not None and not np.array_equal(lay.ints, ints):
+                    self._kernel = False
+                self._stats.append(None if lay is None else lay.stat)
         self._sens: Sensitivity | None = None
         self._std: Uncertainty | None = None
         self._last: Uncertainty | None = None  # the last result (returned again if equal)
@@ -414,6 +431,13 @@ class Propagator:
         self._state: list[int] = []  # contact states at the refresh
         self._lo: list[float] = []  # site coordinates' range that reuses it [m]
         self._hi: list[float] = []
+        # the same for the compiled check (kernel.uncertainty_check): the states, the
+        # range (lo, then hi), thresholds (delta, margin, mu, kink flag), pressure gaps
+        self._state_arr = np.zeros(n, dtype=np.int64)
+        self._box_arr = np.zeros(2 * n * model.dim)
+        self._thr_arr = np.zeros(4 * n)
+        self._gap_arr = np.zeros((n, n))
+        self._flag_arr = np.zeros(n, dtype=np.int64)
 
     @property
     def sensitivity(self) -> Sensitivity | None:
@@ -423,7 +447,14 @@ class Propagator:
     def update(self, eq: Equilibrium, est: Estimate, dt: float | None = None) -> Uncertainty:
         """The uncertainty of ``est``, the outputs of ``eq`` (a steady state; ``dt`` [s] the
         quasi-static step it was solved with, None: relaxed). Refreshes the sensitivities
-        when the contact states, the curves' segments or the operating point changed."""
+        when the contact states, the curves' segments or the operating point changed.
+        (On the compiled backend the check and the flags are one call into C,
+        :meth:`_update_compiled`; this is their definition.)"""
+        if self._kernel:
+            try:
+                return self._update_compiled(eq, est, dt)
+            except (BufferError, ValueError):
+                pass  # an array the kernel cannot read in place (not C-contiguous)
         f = eq.forces
         delta = f.delta.tolist()
         state = est.state.tolist()
@@ -436,11 +467,37 @@ class Propagator:
         if stale:
             self._refresh(self.sensitivities(eq, dt, tuple(state)))
             self._state = state
-        std = self._std
-        assert std is not None
         sites, peak, peak_std = self._flags(f, delta, est)
         if stale:
             self._box(delta, f.ut.tolist(), f.fn.tolist(), sites)
+        return self._result(sites, peak, peak_std)
+
+    def _update_compiled(self, eq: Equilibrium, est: Estimate, dt: float | None) -> Uncertainty:
+        """:meth:`update` with the staleness check and the per-site flags in C
+        (``kernel.uncertainty_check``); the peak's std where another site may hold it
+        stays in Python (:meth:`_flags`, rare)."""
+        f = eq.forces
+        flags = self._flag_arr
+        stale, top, ties = 1, 0, 0
+        if self._sens is not None:
+            refs = (self._state_arr, self._box_arr, self._thr_arr, self._gap_arr)
+            stale, top, ties = kernel_check(f, est.pressure, est.state, refs, flags, True)
+        if stale:
+            state = est.state.tolist()
+            self._refresh(self.sensitivities(eq, dt, tuple(state)))
+            self._state = state
+            self._state_arr = np.array(state, dtype=np.int64)
+            refs = (self._state_arr, self._box_arr, self._thr_arr, self._gap_arr)
+            _, top, ties = kernel_check(f, est.pressure, est.state, refs, flags, False)
+            self._box(f.delta.tolist(), f.ut.tolist(), f.fn.tolist(), tuple(flags.tolist()))
+        if ties:
+            return self._result(*self._flags(f, f.delta.tolist(), est))
+        return self._result(tuple(flags.tolist()), False, self._p_sd[top])
+
+    def _result(self, sites: tuple[int, ...], peak: bool, peak_std: float) -> Uncertainty:
+        """The result for these flags, the same object as the last while nothing changed."""
+        std = self._std
+        assert std is not None
         key = (sites, peak, peak_std)
         last = self._last
         if (
@@ -498,6 +555,7 @@ class Propagator:
                 lo.append(max(t - r, a))
                 hi.append(min(t + r, b))
         self._lo, self._hi = lo, hi
+        self._box_arr = np.array(lo + hi)
 
     def _zone(self, edges: list[float], x: float) -> tuple[float, float, float]:
         """The zone of ``x`` among ``edges`` (breakpoints -+ the smoothing half-width):
@@ -535,7 +593,12 @@ class Propagator:
         self._p_sd = np.sqrt(var).tolist()
         self._p_cov = cov.tolist()
         gap_var = np.maximum(var[:, None] + var[None, :] - 2.0 * cov, 0.0)
-        self._p_gap = (k * np.sqrt(gap_var)).tolist()  # k sigma of p_i - p_j
+        gap = k * np.sqrt(gap_var)  # k sigma of p_i - p_j
+        self._p_gap = gap.tolist()
+        self._gap_arr = np.ascontiguousarray(gap)
+        self._thr_arr = np.array(
+            self._thr_delta + self._thr_margin + self._mu + [float(f) for f in self._kink]
+        )
 
     # -- the refresh
 
@@ -544,9 +607,12 @@ class Propagator:
         eq: Equilibrium,
         dt: float | None = None,
         state: tuple[int, ...] | None = None,
+        *,
+        kernel: bool = True,
     ) -> Sensitivity:
         """Sensitivities at ``eq`` (the full first-order computation); ``state``: the
-        contact states there if known (else computed).
+        contact states there if known (else computed); ``kernel`` False: the numpy
+        reference path (:meth:`_evaluated`) even where the compiled kernel does it.
 
         ``dy/dz = dy/dz|q + dy/dq dq/dz``. One force evaluation of the nominal model at
         ``eq`` (its ``K`` builds the KKT matrix); per source one at ``(z = h, q)``: a
@@ -560,15 +626,60 @@ class Propagator:
         """
         model = self.model
         prep = eq.prep if eq.prep is not None else prepare(model, eq.u)
-        hist, factor = eq.history, relax_factor(model, dt)
-        slip, relax = hist.slip, hist.relax
+        factor = relax_factor(model, dt)
+        if kernel and self._kernel:
+            f0, A, y, jac, J_pose = self._compiled(eq, prep, factor)
+        else:
+            f0, A, y, jac, J_pose = self._evaluated(eq, prep, factor)
+        sigma = np.array([src.sigma for src in self.sources.sources])
+        sens = Sensitivity(
+            y * sigma,
+            eq.q.copy(),
+            tuple(contact_states(model, f0).tolist()) if state is None else state,
+            len(model.attachment_names),
+            model.n_sites,
+        )
+        kink = self._kink_ratios(sens, prep, f0, A, jac, J_pose)
+        return replace(sens, kink_ratio=kink)
+
+    def _compiled(
+        self, eq: Equilibrium, prep: Prepared, factor: FloatArray
+    ) -> tuple[Forces, FloatArray, FloatArray, list[FloatArray], FloatArray]:
+        """:meth:`_evaluated` in one call into the compiled kernel (2D), from each
+        source's layout and input buffer."""
+        model = self.model
+        slip, relax = eq.history.slip, eq.history.relax
+        stat, inp = kernel_layout(model, 0.0).stat, kernel_input(model, prep, slip, relax, factor)
+        stats, inps = [], []
+        for j, s in enumerate(self.sources.sources):
+            mz, pz = self._perturbed(j, s, self._steps[j], eq.u)
+            sj = self._stats[j]
+            stats.append(stat if sj is None else sj)
+            inps.append(kernel_input(mz, pz, slip, relax, factor))
+        out = kernel_sensitivities(
+            model, prep, eq.q, eq.lam, inp, stats, inps, self._step_array, Q_STEP_M
+        )
+        if out is None:
+            msg = 'uncertainty: singular KKT matrix at the operating point'
+            raise InputError(msg)
+        return out.forces, out.kkt, out.y, list(out.jac), out.j_pose
+
+    def _evaluated(
+        self, eq: Equilibrium, prep: Prepared, factor: FloatArray
+    ) -> tuple[Forces, FloatArray, FloatArray, list[FloatArray], FloatArray]:
+        """The refresh's evaluations and solve (the readable definition; any backend):
+        the nominal forces, the KKT matrix ``A``, ``dy/dz`` per unit z (rows as
+        :class:`Sensitivity`), the site outputs' derivative along each axis of their site
+        node, and the poses' Jacobian (6A, N)."""
+        model = self.model
+        slip, relax = eq.history.slip, eq.history.relax
         f0 = forces(model, prep, eq.q, None, slip, relax, factor, 'clip', True)
         assert f0.K is not None
         N, dim = model.n_dof, model.dim
         _, J = constraints(model, eq.q)
         A = kkt_matrix(model, f0.K, J, eq.lam)
         n_src = len(self.sources.sources)
-        steps = np.array(self._steps)
+        steps = self._step_array
         s0 = self._site_rows(f0)
         dr = np.zeros((N + len(eq.lam), n_src))
         ys = np.zeros((len(s0), n_src))  # site outputs' dy/dz at fixed q
@@ -603,18 +714,7 @@ class Propagator:
                 qc[dofs + c] += Q_STEP_M
                 dp = (_poses(model, qc, prep) - a0) / Q_STEP_M
                 J_pose[rows, dofs[owner] + c] = dp[rows]
-        ya = J_pose @ dq
-        sigma = np.array([src.sigma for src in self.sources.sources])
-        G = np.vstack([ya, ys]) * sigma
-        sens = Sensitivity(
-            G,
-            eq.q.copy(),
-            tuple(contact_states(model, f0).tolist()) if state is None else state,
-            len(model.attachment_names),
-            model.n_sites,
-        )
-        kink = self._kink_ratios(sens, prep, f0, A, jac, J_pose)
-        return replace(sens, kink_ratio=kink)
+        return f0, A, np.vstack([J_pose @ dq, ys]), jac, J_pose
 
     def _kink_ratios(
         self,
