@@ -308,6 +308,7 @@ def test_compiled_refresh_and_check_equal_the_numpy_definition(
     )
     m_aug = compile_model(aug)
     cases = [(model, srcs), (m_aug, un.build_sources(m_aug, un.Settings(torque_std_nm=0.02)))]
+    widest = 1.0
     for m, s in cases:
         prop = un.Propagator(m, s)
         assert prop._kernel  # the compiled path is the one under test
@@ -320,6 +321,8 @@ def test_compiled_refresh_and_check_equal_the_numpy_definition(
             assert fast.state == ref.state
             assert fast.kink_ratio is not None and ref.kink_ratio is not None
             np.testing.assert_allclose(fast.kink_ratio, ref.kink_ratio, rtol=1e-9)
+            widest = max(widest, float(ref.kink_ratio.max()))
+    assert widest > un.KINK_RATIO  # a breakpoint near enough to flag was compared
     compiled, python = un.Propagator(model, srcs), un.Propagator(model, srcs)
     python._kernel = False
     eq = solve_steady(model, model.inputs({**PRE, 'mcp_torque': 0.15}))

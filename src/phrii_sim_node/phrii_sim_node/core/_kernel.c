@@ -1085,34 +1085,167 @@ static void unc_pose_2d(const double *q, const long long *ids, long k, const dou
     out[2] = atan2(cross, dot);
 }
 
+/* Propagator._kink_ratios on the refresh's buffers (see its docstring for the method):
+ * per site the largest ratio, over the published rows (poses, other sites' normal
+ * forces) and the breakpoints of its curves within ks sd of its compression or
+ * tangential displacement, of the std across the breakpoint to the first-order std (1:
+ * none near). G (R6 + ns, n) per sigma; LU/piv the KKT factorisation; jac, Jp as
+ * unc_sensitivities writes them; site0 the nominal per-site fields. */
+static int unc_kink_ratios(const Net *z, const double *G, long n, long R6, const double *LU,
+                           const long *piv, const double *jac, const double *Jp,
+                           const double *site0, double ks, double *ratio) {
+    const long U = z->U, d = z->d, kd = d - 1, N = z->N, D = z->D, ns = 3 * U + U * kd;
+    const double *delta = site0, *fn = site0 + U, *ut = site0 + (2 + 2 * kd) * U;
+    const double *comp = G + (R6 + U) * n;
+    long cmax = 0;
+    for (long u = 0; u < U; u++)
+        cmax += (z->nx_off[u + 1] - z->nx_off[u]) + 2 * kd * (z->tx_off[u + 1] - z->tx_off[u]);
+    for (long u = 0; u < U; u++) ratio[u] = 1.0;
+    if (cmax == 0) return 0;
+    const long R = R6 + U; /* published rows: poses, then normal forces */
+    /* per candidate: site, the G row of its coordinate and the sign towards the
+     * breakpoint, distance, slope step, direction (d) */
+    long *cs = (long *)malloc(sizeof(long) * 2 * (size_t)cmax);
+    double *cd = (double *)malloc(sizeof(double) * (size_t)cmax * (3 + d));
+    double *col = (double *)malloc(sizeof(double) * (size_t)(D + R + n));
+    if (!cs || !cd || !col) {
+        free(cs);
+        free(cd);
+        free(col);
+        return -1;
+    }
+    long nc = 0;
+    for (long u = 0; u < U; u++) {
+        if (fn[u] <= 0.0) continue;
+        /* the normal curve's breakpoints past the onset, on the compression */
+        double sd = 0.0;
+        for (long j = 0; j < n; j++) sd += comp[u * n + j] * comp[u * n + j];
+        double lim = ks * sqrt(sd), x = delta[u];
+        for (long k = z->nx_off[u] + 1; k < z->nx_off[u + 1] && lim > 0.0; k++) {
+            double b = z->nx[k], dk = z->ndk[k];
+            if (!(b < 1e8 && dk != 0.0) || b < x - lim || b > x + lim) continue;
+            double dist = b - x;
+            cs[2 * nc] = u;
+            cs[2 * nc + 1] = dist > 0.0 ? (R6 + U + u) + 1 : -((R6 + U + u) + 1);
+            cd[nc * (3 + d)] = fabs(dist);
+            cd[nc * (3 + d) + 1] = b > x ? dk : -dk;
+            for (long a = 0; a < d; a++) cd[nc * (3 + d) + 3 + a] = -z->normal[u * d + a];
+            nc++;
+        }
+        /* the odd tangential curve's, on |displacement|, and across zero */
+        for (long t = 0; t < kd; t++) {
+            long row = R6 + 3 * U + u * kd + t;
+            double st = 0.0;
+            for (long j = 0; j < n; j++) st += G[row * n + j] * G[row * n + j];
+            double lt = ks * sqrt(st), xt = ut[u * kd + t], ax = fabs(xt);
+            double sg = xt >= 0.0 ? 1.0 : -1.0;
+            for (long k = z->tx_off[u]; k < z->tx_off[u + 1] && lt > 0.0; k++) {
+                double b = z->tx[k], dk = z->tdk[k];
+                if (!(b < 1e8 && dk != 0.0)) continue;
+                for (int side = 0; side < 2; side++) {
+                    double pos, step;
+                    if (side == 0) {
+                        if (b < ax - lt || b > ax + lt) continue;
+                        pos = sg * b;
+                        step = b > ax ? dk : -dk;
+                    } else {
+                        if (b > lt - ax) continue;
+                        pos = -sg * b;
+                        step = dk;
+                    }
+                    double dist = pos - xt;
+                    cs[2 * nc] = u;
+                    cs[2 * nc + 1] = dist > 0.0 ? row + 1 : -(row + 1);
+                    cd[nc * (3 + d)] = fabs(dist);
+                    cd[nc * (3 + d) + 1] = step;
+                    for (long a = 0; a < d; a++)
+                        cd[nc * (3 + d) + 3 + a] = z->tangent[(u * kd + t) * d + a];
+                    nc++;
+                }
+            }
+        }
+    }
+    double *v = col, *w = col + D, *ac = w + R;
+    for (long c = 0; c < nc; c++) {
+        const long u = cs[2 * c], node = (long)z->site_node[u] * d;
+        const long arow = labs(cs[2 * c + 1]) - 1;
+        const double sgn = cs[2 * c + 1] > 0 ? 1.0 : -1.0, dist = cd[c * (3 + d)];
+        const double step = cd[c * (3 + d) + 1], *e = cd + c * (3 + d) + 3;
+        for (long k = 0; k < D; k++) v[k] = 0.0;
+        for (long a = 0; a < d; a++) v[node + a] = e[a];
+        unc_lu_apply(LU, D, piv, v);
+        double ev = 0.0;
+        for (long a = 0; a < d; a++) ev += e[a] * v[node + a];
+        const double fac = sgn * step / (1.0 - step * ev);
+        for (long r = 0; r < R6; r++) {
+            double s = 0.0;
+            for (long k = 0; k < N; k++) s += Jp[r * N + k] * v[k];
+            w[r] = s * fac;
+        }
+        for (long r = 0; r < U; r++) {
+            double s = 0.0;
+            for (long a = 0; a < d; a++) s += jac[a * ns + r] * v[(long)z->site_node[r] * d + a];
+            w[R6 + r] = r == u ? 0.0 : s * fac; /* the site's own force: the step acts on it */
+        }
+        double s2 = 0.0;
+        for (long j = 0; j < n; j++) {
+            ac[j] = sgn * G[arow * n + j];
+            s2 += ac[j] * ac[j];
+        }
+        const double s = sqrt(s2), tt = dist / s;
+        const double pdf = exp(-0.5 * tt * tt) * 0.3989422804014327, /* 1/sqrt(2 pi) */ sf = 0.5 * erfc(tt / sqrt(2.0));
+        const double e1 = s * pdf - dist * sf, e2 = (s2 + dist * dist) * sf - dist * s * pdf;
+        const double eu = s2 * sf;
+        for (long r = 0; r < R; r++) {
+            const double *g = G + r * n; /* rows 0..R6 poses, then R6.. normal forces */
+            double g2 = 0.0, ga = 0.0;
+            for (long j = 0; j < n; j++) {
+                g2 += g[j] * g[j];
+                ga += g[j] * ac[j];
+            }
+            if (!(g2 > 0.0)) continue;
+            const double beta = ga / s2, wr = w[r];
+            const double var = g2 + 2.0 * eu * beta * wr + (e2 - e1 * e1) * wr * wr;
+            const double q = sqrt(fmax(var, 0.0) / g2);
+            if (q > ratio[u]) ratio[u] = q;
+        }
+    }
+    free(cs);
+    free(cd);
+    free(col);
+    return 0;
+}
+
 /* Doubles unc_sensitivities writes for n sources and R = 6A + 3U + U kd output rows:
- * A (D D), dq (N n), Y (R n), jac (d (3U + U kd)), J_pose (6A N), and the nominal
- * evaluation's F (N), per-site fields ((2 + 3 kd) U) and segment tensions (S). */
+ * A (D D), dq (N n), G (R n), jac (d (3U + U kd)), J_pose (6A N), the nominal
+ * evaluation's F (N), per-site fields ((2 + 3 kd) U) and segment tensions (S), and the
+ * breakpoint check's ratio per site (U). */
 static Py_ssize_t unc_out_len(const Net *z, long A, long n) {
     const long kd = z->d - 1, ns = 3 * z->U + z->U * kd;
     return z->D * z->D + z->N * n + (6 * A + ns) * n + z->d * ns + 6 * A * z->N +
-           z->N + (2 + 3 * kd) * z->U + z->S;
+           z->N + (2 + 3 * kd) * z->U + z->S + z->U;
 }
 
-/* sensitivities(ints, stat, inp, q, lam, stats, inps, steps, aints, astat, bone, qstep,
- *               out) -> status (0, or 1: singular KKT matrix)
+/* unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat,
+ *                   bone, qstep, kink_sigmas, out) -> status (0, or 1: singular KKT)
  * One refresh of Propagator.sensitivities (2D) at a solved (q, lam) with no re-solve:
  * the nominal evaluation (inp: the solve's input buffer with the updated history) and its
  * KKT matrix A; per source j one evaluation of its model (stats[j], inps[j]: the layout
  * and input buffer at z = steps[j], same ints) for the columns of dr/dz and of the site
  * outputs' dy/dz|q; dq/dz = -A^-1 dr/dz (one factorisation); the site outputs' d/dq from
  * d evaluations moving every site node along one axis by qstep; the attachment poses'
- * Jacobian J_pose by moving each attachment node along each axis. Y = dy/dz (per unit z):
- * translation (3A: x, y, 0), rotation (3A: 0, 0, angle), then the site outputs
- * (unc_site_rows); layout of out: unc_out_len. */
+ * Jacobian J_pose by moving each attachment node along each axis. G = dy/dz sigma (per
+ * sigma[j] of each source): translation (3A: x, y, 0), rotation (3A: 0, 0, angle), then
+ * the site outputs (unc_site_rows); then the breakpoint check (unc_kink_ratios, within
+ * kink_sigmas sd); layout of out: unc_out_len. */
 static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *o[3], *oq, *olam, *ostats, *oinps, *osteps, *oai, *oas, *obone, *oout;
-    double qstep;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOdO", &o[0], &o[1], &o[2], &oq, &olam, &ostats,
-                          &oinps, &osteps, &oai, &oas, &obone, &qstep, &oout))
+    PyObject *o[3], *oq, *olam, *ostats, *oinps, *osteps, *osig, *oai, *oas, *obone, *oout;
+    double qstep, ks;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOddO", &o[0], &o[1], &o[2], &oq, &olam, &ostats,
+                          &oinps, &osteps, &osig, &oai, &oas, &obone, &qstep, &ks, &oout))
         return NULL;
-    Buf bf[3], bq = {0}, bl = {0}, bs = {0}, ba = {0}, bas = {0}, bb = {0}, bo = {0};
+    Buf bf[3], bq = {0}, bl = {0}, bs = {0}, bsg = {0}, ba = {0}, bas = {0}, bb = {0}, bo = {0};
     memset(bf, 0, sizeof(bf));
     PyObject *ret = NULL, *fs = NULL, *fi = NULL;
     double *mem = NULL;
@@ -1137,6 +1270,7 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     if (take(oq, &bq, 0, 8 * N, "q") < 0) goto done;
     if (take(olam, &bl, 0, 8 * z.m, "lam") < 0) goto done;
     if (take(osteps, &bs, 0, 8 * n, "steps") < 0) goto done;
+    if (take(osig, &bsg, 0, 8 * n, "sigma") < 0) goto done;
     if (take(oai, &ba, 0, 8 * 2, "aints") < 0) goto done;
     if (check_attachments(&z, &ba, &nbones, &nref) < 0) goto done;
     if (take(oas, &bas, 0, 8 * (U + nref), "astat") < 0) goto done;
@@ -1149,6 +1283,8 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     const double *as = (const double *)bas.b.buf;
     double *KKT = (double *)bo.b.buf, *dq = KKT + D * D, *Y = dq + N * n, *jac = Y + (R6 + ns) * n;
     double *Jp = jac + d * ns, *F0 = Jp + R6 * N, *site0 = F0 + N, *tension0 = site0 + nsite;
+    double *kink = tension0 + z.S;
+    const double *sigma = (const double *)bsg.b.buf;
     /* work: F, K, C, site, tension, r, A (residual's), LU, s0, rows, column, qc, pose */
     const size_t nw = (size_t)(2 * N + 2 * N * N + nsite + z.S + D + 2 * D * D + 2 * ns + D + N +
                                3 * A + 3);
@@ -1240,12 +1376,17 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
             for (long k = 0; k < N; k++) s += Jp[rr * N + k] * dq[k * n + j];
             Y[rr * n + j] = s;
         }
+    for (long k = 0; k < (R6 + ns) * n; k++) Y[k] *= sigma[k % n];
+    if (unc_kink_ratios(&z, Y, n, R6, LU, piv, jac, Jp, site0, ks, kink) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
     ret = PyLong_FromLong(0);
 done:
     for (int k = 0; k < 3; k++)
         if (bf[k].held) PyBuffer_Release(&bf[k].b);
-    Buf *held[] = {&bq, &bl, &bs, &ba, &bas, &bb, &bo};
-    for (int k = 0; k < 7; k++)
+    Buf *held[] = {&bq, &bl, &bs, &bsg, &ba, &bas, &bb, &bo};
+    for (int k = 0; k < 8; k++)
         if (held[k]->held) PyBuffer_Release(&held[k]->b);
     Py_XDECREF(fs);
     Py_XDECREF(fi);
@@ -1337,8 +1478,8 @@ static PyMethodDef methods[] = {
      "sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter, Q, "
      "LAM, OUT, start) -> (row, status): static 2D solves of a quasi-static sequence"},
     {"unc_sensitivities", py_unc_sensitivities, METH_VARARGS,
-     "unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, aints, astat, bone, "
-     "qstep, out) -> status: one first-order uncertainty refresh (2D)"},
+     "unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat, "
+     "bone, qstep, kink_sigmas, out) -> status: one first-order uncertainty refresh (2D)"},
     {"unc_check", py_unc_check, METH_VARARGS,
      "unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd, "
      "check) -> (stale, top, ties): the per-input staleness check and flags"},

@@ -454,16 +454,17 @@ def forces(
 class Refresh:
     """One first-order refresh from :func:`sensitivities` (views of one output buffer).
 
-    ``y`` rows: translation (3A: x, y, 0) [m], rotation (3A: 0, 0, angle) [rad], then
+    ``G`` rows: translation (3A: x, y, 0) [m], rotation (3A: 0, 0, angle) [rad], then
     the site outputs (normal force, compression, friction margin, tangential
-    displacement; as ``uncertainty.Sensitivity``), per unit of each source's ``z``."""
+    displacement; as ``uncertainty.Sensitivity``), per sigma of each source."""
 
     kkt: FloatArray  # (D, D) the KKT matrix at the point
     dq: FloatArray  # (N, n_src) dq/dz [m per unit z]
-    y: FloatArray  # (6A + 3U + U kd, n_src) dy/dz
+    G: FloatArray  # (6A + 3U + U kd, n_src) dy/dz sigma
     jac: FloatArray  # (d, 3U + U kd) the site outputs' derivative along their node's axes
     j_pose: FloatArray  # (6A, N) the poses' Jacobian
     forces: Forces  # the nominal evaluation at the point (K and C not kept)
+    kink_ratio: FloatArray  # (U,) the breakpoint check (``Propagator._kink_ratios``)
 
 
 def sensitivity_input(
@@ -482,40 +483,33 @@ def sensitivities(
     stats: list[FloatArray],
     inps: list[FloatArray],
     steps: FloatArray,
+    sigma: FloatArray,
     q_step: float,
+    kink_sigmas: float,
 ) -> Refresh | None:
-    """``Propagator.sensitivities``' evaluations and solve in one call into C (2D): the
-    nominal evaluation at ``(q, lam)`` from ``inp`` (:func:`sensitivity_input` of the
-    nominal model), one per source from ``stats[j]``, ``inps[j]`` (its model and inputs
-    at ``z = steps[j]``; the same ``ints`` layout as ``model``), the site outputs' and
-    poses' derivatives by steps of ``q_step`` [m]. None: the KKT matrix is singular."""
+    """``Propagator.sensitivities`` in one call into C (2D): the nominal evaluation at
+    ``(q, lam)`` from ``inp`` (:func:`sensitivity_input` of the nominal model), one per
+    source from ``stats[j]``, ``inps[j]`` (its model and inputs at ``z = steps[j]``; the
+    same ``ints`` layout as ``model``), the site outputs' and poses' derivatives by steps
+    of ``q_step`` [m], ``G`` per ``sigma`` and the breakpoint check within
+    ``kink_sigmas`` sd. None: the KKT matrix is singular."""
     assert _c is not None and model.dim == 2
     lay = layout(model, 0.0)
     aints, astat = _attachment_layout(model)
     N, U, S, n = lay.N, lay.U, lay.S, len(stats)
     D, A, ns, nsite = N + lay.m, len(model.attachment_names), 4 * U, 5 * U
-    out = np.empty(D * D + N * n + (6 * A + ns) * n + 2 * ns + 6 * A * N + N + nsite + S)
+    sizes = [D * D, N * n, (6 * A + ns) * n, 2 * ns, 6 * A * N, N, nsite, S, U]
+    out = np.empty(sum(sizes))
     status = _c.unc_sensitivities(
-        lay.ints,
-        lay.stat,
-        inp,
-        q,
-        lam,
-        stats,
-        inps,
-        steps,
-        aints,
-        astat,
-        _bone_row(prep),
-        q_step,
-        out,
-    )
+        lay.ints, lay.stat, inp, q, lam, stats, inps, steps, sigma, aints, astat,
+        _bone_row(prep), q_step, kink_sigmas, out,
+    )  # fmt: skip
     if status:
         return None
-    o = np.cumsum([0, D * D, N * n, (6 * A + ns) * n, 2 * ns, 6 * A * N])
-    site = o[5] + N
+    o = np.cumsum([0, *sizes]).tolist()
+    site = o[6]
     f0 = Forces(
-        f=out[o[5] : site],
+        f=out[o[5] : o[6]],
         K=None,
         C=None,
         delta=out[site : site + U],
@@ -523,7 +517,7 @@ def sensitivities(
         ft=out[site + 2 * U : site + 3 * U].reshape(U, 1),
         f_trial=out[site + 3 * U : site + 4 * U].reshape(U, 1),
         ut=out[site + 4 * U : site + 5 * U].reshape(U, 1),
-        tension=out[site + nsite :],
+        tension=out[o[7] : o[8]],
     )
     return Refresh(
         out[: o[1]].reshape(D, D),
@@ -532,6 +526,7 @@ def sensitivities(
         out[o[3] : o[4]].reshape(2, ns),
         out[o[4] : o[5]].reshape(6 * A, N),
         f0,
+        out[o[8] : o[9]],
     )
 
 

@@ -386,6 +386,7 @@ class Propagator:
                 msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
                 raise ConfigError(msg)
         self._step_array = np.array(self._steps)
+        self._sigma = np.array([s.sigma for s in sources.sources])
         # a refresh in one call into the compiled kernel (2D) where every source's model
         # has the nominal one's layout; else the numpy path (any backend)
         self._kernel = backend is Backend.COMPILED and model.dim == 2
@@ -628,12 +629,10 @@ class Propagator:
         prep = eq.prep if eq.prep is not None else prepare(model, eq.u)
         factor = relax_factor(model, dt)
         if kernel and self._kernel:
-            f0, A, y, jac, J_pose = self._compiled(eq, prep, factor)
-        else:
-            f0, A, y, jac, J_pose = self._evaluated(eq, prep, factor)
-        sigma = np.array([src.sigma for src in self.sources.sources])
+            return self._compiled(eq, prep, factor, state)
+        f0, A, y, jac, J_pose = self._evaluated(eq, prep, factor)
         sens = Sensitivity(
-            y * sigma,
+            y * self._sigma,
             eq.q.copy(),
             tuple(contact_states(model, f0).tolist()) if state is None else state,
             len(model.attachment_names),
@@ -643,10 +642,10 @@ class Propagator:
         return replace(sens, kink_ratio=kink)
 
     def _compiled(
-        self, eq: Equilibrium, prep: Prepared, factor: FloatArray
-    ) -> tuple[Forces, FloatArray, FloatArray, list[FloatArray], FloatArray]:
-        """:meth:`_evaluated` in one call into the compiled kernel (2D), from each
-        source's layout and input buffer."""
+        self, eq: Equilibrium, prep: Prepared, factor: FloatArray, state: tuple[int, ...] | None
+    ) -> Sensitivity:
+        """:meth:`sensitivities` (:meth:`_evaluated`, then :meth:`_kink_ratios`) in one
+        call into the compiled kernel (2D), from each source's layout and input buffer."""
         model = self.model
         slip, relax = eq.history.slip, eq.history.relax
         stat, inp = kernel_layout(model, 0.0).stat, kernel_input(model, prep, slip, relax, factor)
@@ -657,12 +656,20 @@ class Propagator:
             stats.append(stat if sj is None else sj)
             inps.append(kernel_input(mz, pz, slip, relax, factor))
         out = kernel_sensitivities(
-            model, prep, eq.q, eq.lam, inp, stats, inps, self._step_array, Q_STEP_M
-        )
+            model, prep, eq.q, eq.lam, inp, stats, inps, self._step_array, self._sigma,
+            Q_STEP_M, KINK_SIGMAS,
+        )  # fmt: skip
         if out is None:
             msg = 'uncertainty: singular KKT matrix at the operating point'
             raise InputError(msg)
-        return out.forces, out.kkt, out.y, list(out.jac), out.j_pose
+        return Sensitivity(
+            out.G,
+            eq.q.copy(),
+            tuple(contact_states(model, out.forces).tolist()) if state is None else state,
+            len(model.attachment_names),
+            model.n_sites,
+            out.kink_ratio,
+        )
 
     def _evaluated(
         self, eq: Equilibrium, prep: Prepared, factor: FloatArray
