@@ -9,9 +9,11 @@ independent. At an equilibrium ``x = (q, lambda)`` of the KKT system ``r(x; z) =
     dx/dz = -A^-1 dr/dz,   A = [[K + sum lambda d2phi, J^T], [J, 0]]
 
 and each output ``y`` (attachment pose, per-site normal force and pressure) moves by
-``dy/dz = dy/dq dq/dz + dy/dz|q``. Both ``dr/dz`` and the total ``dy/dz`` are central
-differences in ``z`` (step ``1e-3 sigma``) of the model's own force evaluation, so every
-law is differentiated as written once (one engine). With ``G = dy/dz diag(sigma)`` the
+``dy/dz = dy/dq dq/dz + dy/dz|q``. ``dr/dz`` and ``dy/dz|q`` are forward differences in
+``z`` (step ``1e-3 sigma``) of the model's own force evaluation, ``dy/dq`` differences in
+``q``, so every law is differentiated as written once (one engine); on the compiled
+backend a refresh is one call into C (``kernel.sensitivities``), the numpy path here its
+definition. With ``G = dy/dz diag(sigma)`` the
 output covariance is ``G G^T`` and the standard deviations its row norms.
 
 First order fails where the active set can change under the spread: a site whose
@@ -21,8 +23,8 @@ or stop slipping), and the peak pressure where two sites' pressures are within a
 sigma of each other (the max switches site). :class:`Propagator` flags those.
 
 The live node builds one :class:`Propagator` per model and calls :meth:`Propagator.update`
-per input; sensitivities are refreshed only when the operating point moves by more than
-``refresh_m`` or the contact states change, and reused in between.
+per input; sensitivities are refreshed only when a site coordinate leaves its range
+(``Propagator._box``) or the contact states change, and reused in between.
 """
 
 from __future__ import annotations
