@@ -4,7 +4,7 @@ and Monte Carlo over the same distributions) on the shipped Maestro network."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -341,3 +341,7 @@ def test_compiled_refresh_and_check_equal_the_numpy_definition(
         np.testing.assert_allclose(stds(a), stds(b), rtol=1e-9, atol=1e-15)
         flagged += bool(a.site_first_order.any())
     assert refreshes > 5 and 0 < flagged < 120  # the sweep crosses zones and flags
+    # an input the kernel cannot read in place (a strided view): the same result
+    strided = compiled.update(eq, replace(e, pressure=np.repeat(e.pressure, 2)[::2]), 1e-3)
+    np.testing.assert_array_equal(strided.site_first_order, a.site_first_order)
+    assert strided.peak_pressure_std == a.peak_pressure_std

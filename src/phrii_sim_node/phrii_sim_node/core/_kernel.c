@@ -1062,29 +1062,6 @@ static void unc_site_rows(const Net *z, const double *site, double *y) {
     }
 }
 
-/* One 2D attachment's translation (x, y) and rotation in its bone frame, as finish_core:
- * ids its k nodes, ref (centroid x, y, k centred points), R the bone row. */
-static void unc_pose_2d(const double *q, const long long *ids, long k, const double *ref,
-                        const double *R, double *out) {
-    double cx = 0.0, cy = 0.0, cross = 0.0, dot = 0.0;
-    for (long i = 0; i < k; i++) {
-        double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
-        cx += x * R[0] + y * R[2];
-        cy += x * R[1] + y * R[3];
-    }
-    cx /= (double)k;
-    cy /= (double)k;
-    for (long i = 0; i < k; i++) {
-        double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
-        double px = x * R[0] + y * R[2] - cx, py = x * R[1] + y * R[3] - cy;
-        cross += ref[2 + 2 * i] * py - ref[3 + 2 * i] * px;
-        dot += ref[2 + 2 * i] * px + ref[3 + 2 * i] * py;
-    }
-    out[0] = cx - ref[0];
-    out[1] = cy - ref[1];
-    out[2] = atan2(cross, dot);
-}
-
 /* Propagator._kink_ratios on the refresh's buffers (see its docstring for the method):
  * per site the largest ratio, over the published rows (poses, other sites' normal
  * forces) and the breakpoints of its curves within ks sd of its compression or
@@ -1227,25 +1204,28 @@ static Py_ssize_t unc_out_len(const Net *z, long A, long n) {
 }
 
 /* unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat,
- *                   bone, qstep, kink_sigmas, out) -> status (0, or 1: singular KKT)
+ *                   bone, colour, qstep, kink_sigmas, out) -> status (0, or 1: singular)
  * One refresh of Propagator.sensitivities (2D) at a solved (q, lam) with no re-solve:
  * the nominal evaluation (inp: the solve's input buffer with the updated history) and its
  * KKT matrix A; per source j one evaluation of its model (stats[j], inps[j]: the layout
  * and input buffer at z = steps[j], same ints) for the columns of dr/dz and of the site
  * outputs' dy/dz|q; dq/dz = -A^-1 dr/dz (one factorisation); the site outputs' d/dq from
  * d evaluations moving every site node along one axis by qstep; the attachment poses'
- * Jacobian J_pose by moving each attachment node along each axis. G = dy/dz sigma (per
+ * Jacobian J_pose (finish_core's poses) by moving the nodes of one colour (int64 per
+ * node, -1: none; no attachment has two nodes of one colour) along one axis at a time. G = dy/dz sigma (per
  * sigma[j] of each source): translation (3A: x, y, 0), rotation (3A: 0, 0, angle), then
  * the site outputs (unc_site_rows); then the breakpoint check (unc_kink_ratios, within
  * kink_sigmas sd); layout of out: unc_out_len. */
 static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *o[3], *oq, *olam, *ostats, *oinps, *osteps, *osig, *oai, *oas, *obone, *oout;
+    PyObject *o[3], *oq, *olam, *ostats, *oinps, *osteps, *osig, *oai, *oas, *obone, *ocol,
+        *oout;
     double qstep, ks;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOddO", &o[0], &o[1], &o[2], &oq, &olam, &ostats,
-                          &oinps, &osteps, &osig, &oai, &oas, &obone, &qstep, &ks, &oout))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOddO", &o[0], &o[1], &o[2], &oq, &olam, &ostats,
+                          &oinps, &osteps, &osig, &oai, &oas, &obone, &ocol, &qstep, &ks, &oout))
         return NULL;
-    Buf bf[3], bq = {0}, bl = {0}, bs = {0}, bsg = {0}, ba = {0}, bas = {0}, bb = {0}, bo = {0};
+    Buf bf[3], bq = {0}, bl = {0}, bs = {0}, bsg = {0}, ba = {0}, bas = {0}, bb = {0}, bc = {0},
+        bo = {0};
     memset(bf, 0, sizeof(bf));
     PyObject *ret = NULL, *fs = NULL, *fi = NULL;
     double *mem = NULL;
@@ -1275,8 +1255,9 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     if (check_attachments(&z, &ba, &nbones, &nref) < 0) goto done;
     if (take(oas, &bas, 0, 8 * (U + nref), "astat") < 0) goto done;
     if (take(obone, &bb, 0, 8 * 6 * nbones, "bone") < 0) goto done;
-    const long long *ai = (const long long *)ba.b.buf;
-    const long A = (long)ai[0], R6 = 6 * A;
+    if (take(ocol, &bc, 0, 8 * z.n, "colour") < 0) goto done;
+    const long long *ai = (const long long *)ba.b.buf, *colour = (const long long *)bc.b.buf;
+    const long A = (long)ai[0], R6 = 6 * A, nfin = finish_len(&z, ai);
     if (take(oout, &bo, 1, 8 * unc_out_len(&z, A, n), "out") < 0) goto done;
     const double *q = (const double *)bq.b.buf, *lam = (const double *)bl.b.buf;
     const double *steps = (const double *)bs.b.buf, *bone = (const double *)bb.b.buf;
@@ -1285,9 +1266,10 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     double *Jp = jac + d * ns, *F0 = Jp + R6 * N, *site0 = F0 + N, *tension0 = site0 + nsite;
     double *kink = tension0 + z.S;
     const double *sigma = (const double *)bsg.b.buf;
-    /* work: F, K, C, site, tension, r, A (residual's), LU, s0, rows, column, qc, pose */
+    /* work: F, K, C, site, tension, r, A (residual's), LU, s0, rows, column, qc, two
+     * finish outputs */
     const size_t nw = (size_t)(2 * N + 2 * N * N + nsite + z.S + D + 2 * D * D + 2 * ns + D + N +
-                               3 * A + 3);
+                               2 * nfin);
     mem = (double *)malloc(sizeof(double) * nw);
     piv = (long *)malloc(sizeof(long) * (size_t)(D > 0 ? D : 1));
     if (!mem || !piv) {
@@ -1296,7 +1278,7 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
     }
     double *F = mem, *K = F + N, *C = K + N * N, *site = C + N * N, *tension = site + nsite;
     double *r = tension + z.S, *Aw = r + D, *LU = Aw + D * D, *s0 = LU + D * D, *rows = s0 + ns;
-    double *col = rows + ns, *qc = col + D, *pose0 = qc + N;
+    double *col = rows + ns, *qc = col + D, *fin0 = qc + N, *fin1 = fin0 + nfin;
     Work wk = {F, K, C, site, tension, NULL, r, Aw};
     residual(&z, q, lam, &wk, 1);
     memcpy(KKT, Aw, sizeof(double) * D * D);
@@ -1347,29 +1329,35 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
             for (long j = 0; j < n; j++) Y[(R6 + k) * n + j] += g * dqr[j];
         }
     }
-    /* the attachment poses: each node of each attachment along each axis */
+    /* the attachment poses (finish_core's) moving the attachment nodes of one colour
+     * along one axis at a time: no attachment has two nodes of one colour */
     memset(Jp, 0, sizeof(double) * R6 * N);
-    long pos = 2;
-    const double *ref = as + U;
-    for (long a = 0; a < A; a++) {
-        long b = (long)ai[pos], k = (long)ai[pos + 1];
-        const long long *ids = ai + pos + 2;
-        unc_pose_2d(q, ids, k, ref, bone + 6 * b, pose0);
-        memcpy(qc, q, sizeof(double) * N);
-        for (long i = 0; i < k; i++)
-            for (long c = 0; c < d; c++) {
-                long dof = 2 * (long)ids[i] + c;
-                double p[3];
-                qc[dof] = q[dof] + qstep;
-                unc_pose_2d(qc, ids, k, ref, bone + 6 * b, p);
-                qc[dof] = q[dof];
-                Jp[(3 * a) * N + dof] = (p[0] - pose0[0]) / qstep;
-                Jp[(3 * a + 1) * N + dof] = (p[1] - pose0[1]) / qstep;
-                Jp[(3 * (A + a) + 2) * N + dof] = (p[2] - pose0[2]) / qstep;
+    finish_core(&z, site0, q, ai, as, bone, fin0);
+    long ncol = 0;
+    for (long i = 0; i < z.n; i++)
+        if (colour[i] + 1 > ncol) ncol = (long)colour[i] + 1;
+    for (long col = 0; col < ncol; col++)
+        for (long c = 0; c < d; c++) {
+            memcpy(qc, q, sizeof(double) * N);
+            for (long i = 0; i < z.n; i++)
+                if (colour[i] == col) qc[d * i + c] = q[d * i + c] + qstep;
+            finish_core(&z, site0, qc, ai, as, bone, fin1);
+            const double *t0 = fin0 + 4 * U, *t1 = fin1 + 4 * U;
+            long pos = 2;
+            for (long a = 0; a < A; a++) {
+                const long k = (long)ai[pos + 1];
+                const long long *ids = ai + pos + 2;
+                for (long i = 0; i < k; i++) {
+                    if (colour[ids[i]] != col) continue;
+                    const long dof = d * (long)ids[i] + c;
+                    Jp[(3 * a) * N + dof] = (t1[2 * a] - t0[2 * a]) / qstep;
+                    Jp[(3 * a + 1) * N + dof] = (t1[2 * a + 1] - t0[2 * a + 1]) / qstep;
+                    Jp[(3 * (A + a) + 2) * N + dof] = (t1[2 * A + a] - t0[2 * A + a]) / qstep;
+                    break;
+                }
+                pos += 2 + k;
             }
-        ref += 2 + 2 * k;
-        pos += 2 + k;
-    }
+        }
     for (long rr = 0; rr < R6; rr++)
         for (long j = 0; j < n; j++) {
             double s = 0.0;
@@ -1385,8 +1373,8 @@ static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
 done:
     for (int k = 0; k < 3; k++)
         if (bf[k].held) PyBuffer_Release(&bf[k].b);
-    Buf *held[] = {&bq, &bl, &bs, &bsg, &ba, &bas, &bb, &bo};
-    for (int k = 0; k < 8; k++)
+    Buf *held[] = {&bq, &bl, &bs, &bsg, &ba, &bas, &bb, &bc, &bo};
+    for (int k = 0; k < 9; k++)
         if (held[k]->held) PyBuffer_Release(&held[k]->b);
     Py_XDECREF(fs);
     Py_XDECREF(fi);
@@ -1479,7 +1467,8 @@ static PyMethodDef methods[] = {
      "LAM, OUT, start) -> (row, status): static 2D solves of a quasi-static sequence"},
     {"unc_sensitivities", py_unc_sensitivities, METH_VARARGS,
      "unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat, "
-     "bone, qstep, kink_sigmas, out) -> status: one first-order uncertainty refresh (2D)"},
+     "bone, colour, qstep, kink_sigmas, out) -> status: one first-order uncertainty refresh "
+     "(2D)"},
     {"unc_check", py_unc_check, METH_VARARGS,
      "unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd, "
      "check) -> (stale, top, ties): the per-input staleness check and flags"},

@@ -484,6 +484,7 @@ def sensitivities(
     inps: list[FloatArray],
     steps: FloatArray,
     sigma: FloatArray,
+    colour: NDArray[np.int64],
     q_step: float,
     kink_sigmas: float,
 ) -> Refresh | None:
@@ -491,8 +492,9 @@ def sensitivities(
     ``(q, lam)`` from ``inp`` (:func:`sensitivity_input` of the nominal model), one per
     source from ``stats[j]``, ``inps[j]`` (its model and inputs at ``z = steps[j]``; the
     same ``ints`` layout as ``model``), the site outputs' and poses' derivatives by steps
-    of ``q_step`` [m], ``G`` per ``sigma`` and the breakpoint check within
-    ``kink_sigmas`` sd. None: the KKT matrix is singular."""
+    of ``q_step`` [m] (the poses' moving the nodes of one ``colour`` at a time: per node,
+    -1 for none; no attachment has two nodes of one colour), ``G`` per ``sigma`` and the
+    breakpoint check within ``kink_sigmas`` sd. None: the KKT matrix is singular."""
     assert _c is not None and model.dim == 2
     lay = layout(model, 0.0)
     aints, astat = _attachment_layout(model)
@@ -502,7 +504,7 @@ def sensitivities(
     out = np.empty(sum(sizes))
     status = _c.unc_sensitivities(
         lay.ints, lay.stat, inp, q, lam, stats, inps, steps, sigma, aints, astat,
-        _bone_row(prep), q_step, kink_sigmas, out,
+        _bone_row(prep), colour, q_step, kink_sigmas, out,
     )  # fmt: skip
     if status:
         return None
@@ -531,23 +533,20 @@ def sensitivities(
 
 
 def uncertainty_check(
-    f: Forces,
-    pressure: FloatArray,
-    state: NDArray[np.int64],
+    reads: tuple[NDArray[Any], ...],
     refs: tuple[NDArray[Any], ...],
     flags: NDArray[np.int64],
     check: bool,
 ) -> tuple[int, int, int]:
     """``Propagator.update``'s per-input check in C (any dimension; arrays C-contiguous,
-    else :class:`BufferError`) at forces ``f``, pressures (U,) [Pa] and contact states:
-    ``(1, 0, 0)`` where ``check`` and the operating point left the refresh's range, else
-    ``(0, top, ties)`` with the per-site flags written into ``flags``, the highest
-    pressure's site and how many others are within the gap of it. ``refs``: the refresh's
-    states (U,), range (lo, then hi), thresholds (4U: delta, margin, mu, kink flag) and
-    pressure gaps (U, U) [Pa] (the ``_c.unc_check`` docstring)."""
+    float64 and the states int64, else ValueError). ``reads``: the input's compression
+    (U,) [m], normal force (U,) [N], trial tangential force and tangential displacement
+    (U, kd), pressures (U,) [Pa] and contact states (U,); ``refs``: the refresh's states
+    (U,), range (lo, then hi), thresholds (4U: delta, margin, mu, kink flag) and pressure
+    gaps (U, U) [Pa]. ``(1, 0, 0)`` where ``check`` and the input left the refresh's
+    range, else ``(0, top, ties)`` with the per-site flags written into ``flags``, the
+    highest pressure's site and how many others are within the gap of it (the
+    ``_c.unc_check`` docstring)."""
     assert _c is not None
-    kd = f.ut.shape[1]
-    out: tuple[int, int, int] = _c.unc_check(
-        f.delta, f.fn, f.f_trial, f.ut, pressure, state, *refs, flags, kd, check
-    )
+    out: tuple[int, int, int] = _c.unc_check(*reads, *refs, flags, reads[3].shape[1], check)
     return out

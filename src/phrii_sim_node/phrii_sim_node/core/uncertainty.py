@@ -414,6 +414,9 @@ class Propagator:
         self._mu: list[float] = model.mu.tolist()
         # attachment nodes coloured so that no attachment has two of one colour
         self._pose_colours = _pose_colouring(model)
+        self._node_colour = np.full(model.n_nodes, -1, dtype=np.int64)  # for the kernel
+        for colour, (dofs, _, _) in enumerate(self._pose_colours):
+            self._node_colour[dofs // model.dim] = colour
         # per axis, the coordinate of the site node each site-output row depends on
         u, kd = model.n_sites, model.dim - 1
         row_site = np.concatenate([np.tile(np.arange(u), 3), np.repeat(np.arange(u), kd)])
@@ -454,10 +457,7 @@ class Propagator:
         (On the compiled backend the check and the flags are one call into C,
         :meth:`_update_compiled`; this is their definition.)"""
         if self._kernel:
-            try:
-                return self._update_compiled(eq, est, dt)
-            except (BufferError, ValueError):
-                pass  # an array the kernel cannot read in place (not C-contiguous)
+            return self._update_compiled(eq, est, dt)
         f = eq.forces
         delta = f.delta.tolist()
         state = est.state.tolist()
@@ -483,19 +483,28 @@ class Propagator:
         flags = self._flag_arr
         stale, top, ties = 1, 0, 0
         if self._sens is not None:
-            refs = (self._state_arr, self._box_arr, self._thr_arr, self._gap_arr)
-            stale, top, ties = kernel_check(f, est.pressure, est.state, refs, flags, True)
+            stale, top, ties = self._check(f, est, True)
         if stale:
             state = est.state.tolist()
             self._refresh(self.sensitivities(eq, dt, tuple(state)))
             self._state = state
             self._state_arr = np.array(state, dtype=np.int64)
-            refs = (self._state_arr, self._box_arr, self._thr_arr, self._gap_arr)
-            _, top, ties = kernel_check(f, est.pressure, est.state, refs, flags, False)
+            _, top, ties = self._check(f, est, False)
             self._box(f.delta.tolist(), f.ut.tolist(), f.fn.tolist(), tuple(flags.tolist()))
         if ties:
             return self._result(*self._flags(f, f.delta.tolist(), est))
-        return self._result(tuple(flags.tolist()), False, self._p_sd[top])
+        return self._result(tuple(flags.tolist()), False, self._p_sd[top] if self._p_sd else 0.0)
+
+    def _check(self, f: Forces, est: Estimate, check: bool) -> tuple[int, int, int]:
+        """``kernel.uncertainty_check`` at this input against the last refresh."""
+        reads = (f.delta, f.fn, f.f_trial, f.ut, est.pressure, est.state)
+        refs = (self._state_arr, self._box_arr, self._thr_arr, self._gap_arr)
+        try:
+            return kernel_check(reads, refs, self._flag_arr, check)
+        except ValueError:  # an array the kernel cannot read in place: copies it can
+            copies = (*(np.ascontiguousarray(a, dtype=float) for a in reads[:5]),
+                      np.ascontiguousarray(est.state, dtype=np.int64))  # fmt: skip
+            return kernel_check(copies, refs, self._flag_arr, check)
 
     def _result(self, sites: tuple[int, ...], peak: bool, peak_std: float) -> Uncertainty:
         """The result for these flags, the same object as the last while nothing changed."""
@@ -659,7 +668,7 @@ class Propagator:
             inps.append(kernel_input(mz, pz, slip, relax, factor))
         out = kernel_sensitivities(
             model, prep, eq.q, eq.lam, inp, stats, inps, self._step_array, self._sigma,
-            Q_STEP_M, KINK_SIGMAS,
+            self._node_colour, Q_STEP_M, KINK_SIGMAS,
         )  # fmt: skip
         if out is None:
             msg = 'uncertainty: singular KKT matrix at the operating point'
