@@ -375,43 +375,56 @@ static double res_norm(const Net *z, const double *r) {
     return fmax(a, 1e3 * b);
 }
 
-/* Solve A x = b in place (A destroyed, x in b); partial pivoting. 0 ok, 1 singular. */
-static int lu_solve(double *A, double *b, long D, long *piv) {
+/* LU factorisation of A (D*D) in place with partial pivoting (the row swaps kept in piv;
+ * the multipliers below the diagonal); 0 ok, 1 singular. lu_apply then solves for any b. */
+static int lu_factor(double *A, long D, long *piv) {
     for (long k = 0; k < D; k++) {
         long p = k;
         double best = fabs(A[k * D + k]);
-        for (long i = k + 1; i < D; i++) {
-            double v = fabs(A[i * D + k]);
-            if (v > best) {
-                best = v;
+        for (long i = k + 1; i < D; i++)
+            if (fabs(A[i * D + k]) > best) {
+                best = fabs(A[i * D + k]);
                 p = i;
             }
-        }
         if (best == 0.0) return 1;
         piv[k] = p;
-        if (p != k) {
+        if (p != k)
             for (long c = 0; c < D; c++) {
                 double t = A[k * D + c];
                 A[k * D + c] = A[p * D + c];
                 A[p * D + c] = t;
             }
-            double t = b[k];
-            b[k] = b[p];
-            b[p] = t;
-        }
         double inv = 1.0 / A[k * D + k];
         for (long i = k + 1; i < D; i++) {
             double f = A[i * D + k] * inv;
+            A[i * D + k] = f;
             if (f == 0.0) continue;
             for (long c = k + 1; c < D; c++) A[i * D + c] -= f * A[k * D + c];
-            b[i] -= f * b[k];
         }
     }
+    return 0;
+}
+
+static void lu_apply(const double *LU, long D, const long *piv, double *b) {
+    /* the swaps first: L's rows are stored as permuted by all of them */
+    for (long k = 0; k < D; k++) {
+        double t = b[k];
+        b[k] = b[piv[k]];
+        b[piv[k]] = t;
+    }
+    for (long k = 0; k < D; k++)
+        for (long i = k + 1; i < D; i++) b[i] -= LU[i * D + k] * b[k];
     for (long k = D - 1; k >= 0; k--) {
         double s = b[k];
-        for (long c = k + 1; c < D; c++) s -= A[k * D + c] * b[c];
-        b[k] = s / A[k * D + k];
+        for (long c = k + 1; c < D; c++) s -= LU[k * D + c] * b[c];
+        b[k] = s / LU[k * D + k];
     }
+}
+
+/* Solve A x = b in place (A destroyed, x in b); partial pivoting. 0 ok, 1 singular. */
+static int lu_solve(double *A, double *b, long D, long *piv) {
+    if (lu_factor(A, D, piv)) return 1;
+    lu_apply(A, D, piv, b);
     return 0;
 }
 
@@ -1524,6 +1537,416 @@ done:
     return ret;
 }
 
+/* ---- uncertainty (issue 16) ---- */
+
+/* The site outputs of one evaluation's per-site fields, as Propagator._site_rows:
+ * normal force, compression, friction margin mu fn - |f_trial| (0 where mu is infinite),
+ * tangential displacement (U kd, site-major). */
+static void unc_site_rows(const Net *z, const double *site, double *y) {
+    const long U = z->U, kd = z->d - 1;
+    const double *delta = site, *fn = site + U, *trial = site + (2 + kd) * U;
+    const double *ut = site + (2 + 2 * kd) * U;
+    for (long u = 0; u < U; u++) {
+        double tr = 0.0;
+        for (long k = 0; k < kd; k++) tr += trial[u * kd + k] * trial[u * kd + k];
+        tr = kd == 1 ? fabs(trial[u]) : sqrt(tr);
+        y[u] = fn[u];
+        y[U + u] = delta[u];
+        y[2 * U + u] = isfinite(z->mu[u]) ? z->mu[u] * fn[u] - tr : 0.0;
+        for (long k = 0; k < kd; k++) y[3 * U + u * kd + k] = ut[u * kd + k];
+    }
+}
+
+/* Propagator._kink_ratios on the refresh's buffers (see its docstring for the method):
+ * per site the largest ratio, over the published rows (poses, other sites' normal
+ * forces) and the breakpoints of its curves within ks sd of its compression or
+ * tangential displacement, of the std across the breakpoint to the first-order std (1:
+ * none near). G (R6 + ns, n) per sigma; LU/piv the KKT factorisation; jac, Jp as
+ * unc_sensitivities writes them; site0 the nominal per-site fields. */
+static int unc_kink_ratios(const Net *z, const double *G, long n, long R6, const double *LU,
+                           const long *piv, const double *jac, const double *Jp,
+                           const double *site0, double ks, double *ratio) {
+    const long U = z->U, d = z->d, kd = d - 1, N = z->N, D = z->D, ns = 3 * U + U * kd;
+    const double *delta = site0, *fn = site0 + U, *ut = site0 + (2 + 2 * kd) * U;
+    const double *comp = G + (R6 + U) * n;
+    long cmax = 0;
+    for (long u = 0; u < U; u++)
+        cmax += (z->nx_off[u + 1] - z->nx_off[u]) + 2 * kd * (z->tx_off[u + 1] - z->tx_off[u]);
+    for (long u = 0; u < U; u++) ratio[u] = 1.0;
+    if (cmax == 0) return 0;
+    const long R = R6 + U; /* published rows: poses, then normal forces */
+    /* per candidate: site, the G row of its coordinate and the sign towards the
+     * breakpoint, distance, slope step, direction (d) */
+    long *cs = (long *)malloc(sizeof(long) * 2 * (size_t)cmax);
+    double *cd = (double *)malloc(sizeof(double) * (size_t)cmax * (3 + d));
+    double *col = (double *)malloc(sizeof(double) * (size_t)(D + R + n));
+    if (!cs || !cd || !col) {
+        free(cs);
+        free(cd);
+        free(col);
+        return -1;
+    }
+    long nc = 0;
+    for (long u = 0; u < U; u++) {
+        if (fn[u] <= 0.0) continue;
+        /* the normal curve's breakpoints past the onset, on the compression */
+        double sd = 0.0;
+        for (long j = 0; j < n; j++) sd += comp[u * n + j] * comp[u * n + j];
+        double lim = ks * sqrt(sd), x = delta[u];
+        for (long k = z->nx_off[u] + 1; k < z->nx_off[u + 1] && lim > 0.0; k++) {
+            double b = z->nx[k], dk = z->ndk[k];
+            if (!(b < 1e8 && dk != 0.0) || b < x - lim || b > x + lim) continue;
+            double dist = b - x;
+            cs[2 * nc] = u;
+            cs[2 * nc + 1] = dist > 0.0 ? (R6 + U + u) + 1 : -((R6 + U + u) + 1);
+            cd[nc * (3 + d)] = fabs(dist);
+            cd[nc * (3 + d) + 1] = b > x ? dk : -dk;
+            for (long a = 0; a < d; a++) cd[nc * (3 + d) + 3 + a] = -z->normal[u * d + a];
+            nc++;
+        }
+        /* the odd tangential curve's, on |displacement|, and across zero */
+        for (long t = 0; t < kd; t++) {
+            long row = R6 + 3 * U + u * kd + t;
+            double st = 0.0;
+            for (long j = 0; j < n; j++) st += G[row * n + j] * G[row * n + j];
+            double lt = ks * sqrt(st), xt = ut[u * kd + t], ax = fabs(xt);
+            double sg = xt >= 0.0 ? 1.0 : -1.0;
+            for (long k = z->tx_off[u]; k < z->tx_off[u + 1] && lt > 0.0; k++) {
+                double b = z->tx[k], dk = z->tdk[k];
+                if (!(b < 1e8 && dk != 0.0)) continue;
+                for (int side = 0; side < 2; side++) {
+                    double pos, step;
+                    if (side == 0) {
+                        if (b < ax - lt || b > ax + lt) continue;
+                        pos = sg * b;
+                        step = b > ax ? dk : -dk;
+                    } else {
+                        if (b > lt - ax) continue;
+                        pos = -sg * b;
+                        step = dk;
+                    }
+                    double dist = pos - xt;
+                    cs[2 * nc] = u;
+                    cs[2 * nc + 1] = dist > 0.0 ? row + 1 : -(row + 1);
+                    cd[nc * (3 + d)] = fabs(dist);
+                    cd[nc * (3 + d) + 1] = step;
+                    for (long a = 0; a < d; a++)
+                        cd[nc * (3 + d) + 3 + a] = z->tangent[(u * kd + t) * d + a];
+                    nc++;
+                }
+            }
+        }
+    }
+    double *v = col, *w = col + D, *ac = w + R;
+    for (long c = 0; c < nc; c++) {
+        const long u = cs[2 * c], node = (long)z->site_node[u] * d;
+        const long arow = labs(cs[2 * c + 1]) - 1;
+        const double sgn = cs[2 * c + 1] > 0 ? 1.0 : -1.0, dist = cd[c * (3 + d)];
+        const double step = cd[c * (3 + d) + 1], *e = cd + c * (3 + d) + 3;
+        for (long k = 0; k < D; k++) v[k] = 0.0;
+        for (long a = 0; a < d; a++) v[node + a] = e[a];
+        lu_apply(LU, D, piv, v);
+        double ev = 0.0;
+        for (long a = 0; a < d; a++) ev += e[a] * v[node + a];
+        const double fac = sgn * step / (1.0 - step * ev);
+        for (long r = 0; r < R6; r++) {
+            double s = 0.0;
+            for (long k = 0; k < N; k++) s += Jp[r * N + k] * v[k];
+            w[r] = s * fac;
+        }
+        for (long r = 0; r < U; r++) {
+            double s = 0.0;
+            for (long a = 0; a < d; a++) s += jac[a * ns + r] * v[(long)z->site_node[r] * d + a];
+            w[R6 + r] = r == u ? 0.0 : s * fac; /* the site's own force: the step acts on it */
+        }
+        double s2 = 0.0;
+        for (long j = 0; j < n; j++) {
+            ac[j] = sgn * G[arow * n + j];
+            s2 += ac[j] * ac[j];
+        }
+        const double s = sqrt(s2), tt = dist / s;
+        const double pdf = exp(-0.5 * tt * tt) * 0.3989422804014327, /* 1/sqrt(2 pi) */ sf = 0.5 * erfc(tt / sqrt(2.0));
+        const double e1 = s * pdf - dist * sf, e2 = (s2 + dist * dist) * sf - dist * s * pdf;
+        const double eu = s2 * sf;
+        for (long r = 0; r < R; r++) {
+            const double *g = G + r * n; /* rows 0..R6 poses, then R6.. normal forces */
+            double g2 = 0.0, ga = 0.0;
+            for (long j = 0; j < n; j++) {
+                g2 += g[j] * g[j];
+                ga += g[j] * ac[j];
+            }
+            if (!(g2 > 0.0)) continue;
+            const double beta = ga / s2, wr = w[r];
+            const double var = g2 + 2.0 * eu * beta * wr + (e2 - e1 * e1) * wr * wr;
+            const double q = sqrt(fmax(var, 0.0) / g2);
+            if (q > ratio[u]) ratio[u] = q;
+        }
+    }
+    free(cs);
+    free(cd);
+    free(col);
+    return 0;
+}
+
+/* Doubles unc_sensitivities writes for n sources and R = 6A + 3U + U kd output rows:
+ * A (D D), dq (N n), G (R n), jac (d (3U + U kd)), J_pose (6A N), the nominal
+ * evaluation's F (N), per-site fields ((2 + 3 kd) U) and segment tensions (S), and the
+ * breakpoint check's ratio per site (U). */
+static Py_ssize_t unc_out_len(const Net *z, long A, long n) {
+    const long kd = z->d - 1, ns = 3 * z->U + z->U * kd;
+    return z->D * z->D + z->N * n + (6 * A + ns) * n + z->d * ns + 6 * A * z->N +
+           z->N + (2 + 3 * kd) * z->U + z->S + z->U;
+}
+
+/* unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat,
+ *                   bone, colour, qstep, kink_sigmas, out) -> status (0, or 1: singular)
+ * One refresh of Propagator.sensitivities (2D) at a solved (q, lam) with no re-solve:
+ * the nominal evaluation (inp: the solve's input buffer with the updated history) and its
+ * KKT matrix A; per source j one evaluation of its model (stats[j], inps[j]: the layout
+ * and input buffer at z = steps[j], same ints) for the columns of dr/dz and of the site
+ * outputs' dy/dz|q; dq/dz = -A^-1 dr/dz (one factorisation); the site outputs' d/dq from
+ * d evaluations moving every site node along one axis by qstep; the attachment poses'
+ * Jacobian J_pose (finish_core's poses) by moving the nodes of one colour (int64 per
+ * node, -1: none; no attachment has two nodes of one colour) along one axis at a time. G = dy/dz sigma (per
+ * sigma[j] of each source): translation (3A: x, y, 0), rotation (3A: 0, 0, angle), then
+ * the site outputs (unc_site_rows); then the breakpoint check (unc_kink_ratios, within
+ * kink_sigmas sd); layout of out: unc_out_len. */
+static PyObject *py_unc_sensitivities(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[3], *oq, *olam, *ostats, *oinps, *osteps, *osig, *oai, *oas, *obone, *ocol,
+        *oout;
+    double qstep, ks;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOddO", &o[0], &o[1], &o[2], &oq, &olam, &ostats,
+                          &oinps, &osteps, &osig, &oai, &oas, &obone, &ocol, &qstep, &ks, &oout))
+        return NULL;
+    Buf bf[3], bq = {0}, bl = {0}, bs = {0}, bsg = {0}, ba = {0}, bas = {0}, bb = {0}, bc = {0},
+        bo = {0};
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL, *fs = NULL, *fi = NULL;
+    double *mem = NULL;
+    long *piv = NULL;
+    Net z;
+    long nbones, nref;
+    if (load_net(o, bf, &z) < 0) goto done;
+    if (z.d != 2) {
+        PyErr_SetString(PyExc_ValueError, "kernel: sensitivities cover 2D networks");
+        goto done;
+    }
+    const long N = z.N, D = z.D, U = z.U, d = z.d, kd = d - 1, ns = 3 * U + U * kd;
+    const long nsite = (2 + 3 * kd) * U;
+    fs = PySequence_Fast(ostats, "kernel: stats must be a sequence");
+    fi = fs ? PySequence_Fast(oinps, "kernel: inps must be a sequence") : NULL;
+    if (!fi) goto done;
+    const long n = (long)PySequence_Fast_GET_SIZE(fs);
+    if (PySequence_Fast_GET_SIZE(fi) != n) {
+        PyErr_SetString(PyExc_ValueError, "kernel: stats and inps differ in length");
+        goto done;
+    }
+    if (take(oq, &bq, 0, 8 * N, "q") < 0) goto done;
+    if (take(olam, &bl, 0, 8 * z.m, "lam") < 0) goto done;
+    if (take(osteps, &bs, 0, 8 * n, "steps") < 0) goto done;
+    if (take(osig, &bsg, 0, 8 * n, "sigma") < 0) goto done;
+    if (take(oai, &ba, 0, 8 * 2, "aints") < 0) goto done;
+    if (check_attachments(&z, &ba, &nbones, &nref) < 0) goto done;
+    if (take(oas, &bas, 0, 8 * (U + nref), "astat") < 0) goto done;
+    if (take(obone, &bb, 0, 8 * 6 * nbones, "bone") < 0) goto done;
+    if (take(ocol, &bc, 0, 8 * z.n, "colour") < 0) goto done;
+    const long long *ai = (const long long *)ba.b.buf, *colour = (const long long *)bc.b.buf;
+    const long A = (long)ai[0], R6 = 6 * A, nfin = finish_len(&z, ai);
+    if (take(oout, &bo, 1, 8 * unc_out_len(&z, A, n), "out") < 0) goto done;
+    const double *q = (const double *)bq.b.buf, *lam = (const double *)bl.b.buf;
+    const double *steps = (const double *)bs.b.buf, *bone = (const double *)bb.b.buf;
+    const double *as = (const double *)bas.b.buf;
+    double *KKT = (double *)bo.b.buf, *dq = KKT + D * D, *Y = dq + N * n, *jac = Y + (R6 + ns) * n;
+    double *Jp = jac + d * ns, *F0 = Jp + R6 * N, *site0 = F0 + N, *tension0 = site0 + nsite;
+    double *kink = tension0 + z.S;
+    const double *sigma = (const double *)bsg.b.buf;
+    /* work: F, K, C, site, tension, r, A (residual's), LU, s0, rows, column, qc, two
+     * finish outputs */
+    const size_t nw = (size_t)(2 * N + 2 * N * N + nsite + z.S + D + 2 * D * D + 2 * ns + D + N +
+                               2 * nfin);
+    mem = (double *)malloc(sizeof(double) * nw);
+    piv = (long *)malloc(sizeof(long) * (size_t)(D > 0 ? D : 1));
+    if (!mem || !piv) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *F = mem, *K = F + N, *C = K + N * N, *site = C + N * N, *tension = site + nsite;
+    double *r = tension + z.S, *Aw = r + D, *LU = Aw + D * D, *s0 = LU + D * D, *rows = s0 + ns;
+    double *col = rows + ns, *qc = col + D, *fin0 = qc + N, *fin1 = fin0 + nfin;
+    Work wk = {F, K, C, site, tension, NULL, r, Aw};
+    residual(&z, q, lam, &wk, 1);
+    memcpy(KKT, Aw, sizeof(double) * D * D);
+    memcpy(LU, Aw, sizeof(double) * D * D);
+    memcpy(site0, site, sizeof(double) * nsite);
+    memcpy(tension0, tension, sizeof(double) * z.S);
+    unc_site_rows(&z, site, s0);
+    memcpy(F0, F, sizeof(double) * N);
+    if (lu_factor(LU, D, piv)) {
+        ret = PyLong_FromLong(1);
+        goto done;
+    }
+    for (long j = 0; j < n; j++) {
+        PyObject *oj[3] = {o[0], PySequence_Fast_GET_ITEM(fs, j), PySequence_Fast_GET_ITEM(fi, j)};
+        Buf bj[3];
+        memset(bj, 0, sizeof(bj));
+        Net zj;
+        int bad = load_net(oj, bj, &zj) < 0;
+        if (!bad && (zj.N != N || zj.U != U || zj.m != z.m)) {
+            PyErr_SetString(PyExc_ValueError, "kernel: a source's layout differs in size");
+            bad = 1;
+        }
+        if (!bad) {
+            evaluate(&zj, q, NULL, F, K, NULL, site, tension);
+            unc_site_rows(&zj, site, rows);
+        }
+        for (int k = 0; k < 3; k++)
+            if (bj[k].held) PyBuffer_Release(&bj[k].b);
+        if (bad) goto done;
+        const double h = steps[j];
+        for (long k = 0; k < N; k++) col[k] = -(F[k] - F0[k]) / h;
+        for (long k = N; k < D; k++) col[k] = 0.0;
+        lu_apply(LU, D, piv, col);
+        for (long k = 0; k < N; k++) dq[k * n + j] = col[k];
+        for (long k = 0; k < ns; k++) Y[(R6 + k) * n + j] = (rows[k] - s0[k]) / h;
+    }
+    /* the site outputs along each axis of their own site node */
+    for (long c = 0; c < d; c++) {
+        memcpy(qc, q, sizeof(double) * N);
+        for (long u = 0; u < U; u++) qc[z.site_node[u] * d + c] = q[z.site_node[u] * d + c] + qstep;
+        evaluate(&z, qc, NULL, F, K, NULL, site, tension);
+        unc_site_rows(&z, site, rows);
+        for (long k = 0; k < ns; k++) {
+            double g = (rows[k] - s0[k]) / qstep;
+            long u = k < 3 * U ? k % U : (k - 3 * U) / kd;
+            const double *dqr = dq + (z.site_node[u] * d + c) * n;
+            jac[c * ns + k] = g;
+            for (long j = 0; j < n; j++) Y[(R6 + k) * n + j] += g * dqr[j];
+        }
+    }
+    /* the attachment poses (finish_core's) moving the attachment nodes of one colour
+     * along one axis at a time: no attachment has two nodes of one colour */
+    memset(Jp, 0, sizeof(double) * R6 * N);
+    finish_core(&z, site0, q, ai, as, bone, fin0);
+    long ncol = 0;
+    for (long i = 0; i < z.n; i++)
+        if (colour[i] + 1 > ncol) ncol = (long)colour[i] + 1;
+    for (long col = 0; col < ncol; col++)
+        for (long c = 0; c < d; c++) {
+            memcpy(qc, q, sizeof(double) * N);
+            for (long i = 0; i < z.n; i++)
+                if (colour[i] == col) qc[d * i + c] = q[d * i + c] + qstep;
+            finish_core(&z, site0, qc, ai, as, bone, fin1);
+            const double *t0 = fin0 + 4 * U, *t1 = fin1 + 4 * U;
+            long pos = 2;
+            for (long a = 0; a < A; a++) {
+                const long k = (long)ai[pos + 1];
+                const long long *ids = ai + pos + 2;
+                for (long i = 0; i < k; i++) {
+                    if (colour[ids[i]] != col) continue;
+                    const long dof = d * (long)ids[i] + c;
+                    Jp[(3 * a) * N + dof] = (t1[2 * a] - t0[2 * a]) / qstep;
+                    Jp[(3 * a + 1) * N + dof] = (t1[2 * a + 1] - t0[2 * a + 1]) / qstep;
+                    Jp[(3 * (A + a) + 2) * N + dof] = (t1[2 * A + a] - t0[2 * A + a]) / qstep;
+                    break;
+                }
+                pos += 2 + k;
+            }
+        }
+    for (long rr = 0; rr < R6; rr++)
+        for (long j = 0; j < n; j++) {
+            double s = 0.0;
+            for (long k = 0; k < N; k++) s += Jp[rr * N + k] * dq[k * n + j];
+            Y[rr * n + j] = s;
+        }
+    for (long k = 0; k < (R6 + ns) * n; k++) Y[k] *= sigma[k % n];
+    if (unc_kink_ratios(&z, Y, n, R6, LU, piv, jac, Jp, site0, ks, kink) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    ret = PyLong_FromLong(0);
+done:
+    for (int k = 0; k < 3; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    Buf *held[] = {&bq, &bl, &bs, &bsg, &ba, &bas, &bb, &bc, &bo};
+    for (int k = 0; k < 9; k++)
+        if (held[k]->held) PyBuffer_Release(&held[k]->b);
+    Py_XDECREF(fs);
+    Py_XDECREF(fi);
+    free(mem);
+    free(piv);
+    return ret;
+}
+
+/* unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd,
+ *           check) -> (stale, top, ties)
+ * Propagator.update's per-input work besides a refresh (U sites, kd tangents each):
+ * stale (with check) when a contact state differs from ref_state (int64) or a site
+ * coordinate (delta, then ut site-major) lies outside box (lo: U + U kd, then hi); else
+ * the per-site FirstOrder flags into flags (int64 U), as Propagator._flags: contact
+ * transition where |delta| < thr[0..U), slip transition where fn > 0 and
+ * |mu fn - |trial|| < thr[U..2U) (mu: thr[2U..3U)), else thr[3U..4U) (the refresh's
+ * curve-kink flag); the peak's site (the first highest pressure) and how many other
+ * sites are within gap[top, i] of it. */
+static PyObject *py_unc_check(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[11];
+    long kd;
+    int check;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOlp", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &o[9], &o[10], &kd, &check))
+        return NULL;
+    Buf bf[11];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    if (take(o[0], &bf[0], 0, 0, "delta") < 0) goto done;
+    const long U = (long)(bf[0].b.len / 8), nc = U + U * kd;
+    const Py_ssize_t need[11] = {8 * U, 8 * U,      8 * U * kd, 8 * U * kd, 8 * U,     8 * U,
+                                 8 * U, 8 * 2 * nc, 8 * 4 * U,  8 * U * U,  8 * U};
+    const char *what[11] = {"delta", "fn",  "trial", "ut",  "pressure", "state",
+                            "ref_state", "box", "thr", "gap", "flags"};
+    for (int k = 1; k < 11; k++)
+        if (take(o[k], &bf[k], k == 10, need[k], what[k]) < 0) goto done;
+    const double *delta = (const double *)bf[0].b.buf, *fn = (const double *)bf[1].b.buf;
+    const double *trial = (const double *)bf[2].b.buf, *ut = (const double *)bf[3].b.buf;
+    const double *p = (const double *)bf[4].b.buf, *box = (const double *)bf[7].b.buf;
+    const double *thr = (const double *)bf[8].b.buf, *gap = (const double *)bf[9].b.buf;
+    const long long *st = (const long long *)bf[5].b.buf, *ref = (const long long *)bf[6].b.buf;
+    long long *flags = (long long *)bf[10].b.buf;
+    if (check) {
+        int stale = 0;
+        for (long u = 0; u < U && !stale; u++) stale = st[u] != ref[u];
+        for (long k = 0; k < nc && !stale; k++) {
+            double v = k < U ? delta[k] : ut[k - U];
+            stale = v < box[k] || v > box[nc + k];
+        }
+        if (stale) {
+            ret = Py_BuildValue("iii", 1, 0, 0);
+            goto done;
+        }
+    }
+    long top = 0, ties = 0;
+    for (long u = 0; u < U; u++) {
+        double tr = 0.0;
+        for (long k = 0; k < kd; k++) tr += trial[u * kd + k] * trial[u * kd + k];
+        tr = kd == 1 ? fabs(trial[u]) : sqrt(tr);
+        if (fabs(delta[u]) < thr[u])
+            flags[u] = 1; /* FirstOrder.CONTACT_TRANSITION */
+        else if (fn[u] > 0.0 && fabs(thr[2 * U + u] * fn[u] - tr) < thr[U + u])
+            flags[u] = 2; /* SLIP_TRANSITION */
+        else
+            flags[u] = (long long)thr[3 * U + u];
+        if (p[u] > p[top]) top = u;
+    }
+    for (long u = 0; u < U; u++)
+        if (u != top && p[top] - p[u] < gap[top * U + u]) ties++;
+    ret = Py_BuildValue("ili", 0, top, ties);
+done:
+    for (int k = 0; k < 11; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"newton", py_newton, METH_VARARGS,
      "newton(ints, stat, inp, q, lam, F, K, C, site, tension, tol, max_iter) -> "
@@ -1540,6 +1963,13 @@ static PyMethodDef methods[] = {
     {"plate_batch", py_plate_batch, METH_VARARGS,
      "plate_batch(ints, shared, x, dk, kt, loads, active, c, R, fn, delta, iterations_status) "
      "-> None: the design sweep's rigid-plate equilibria of the active members, one at a time"},
+    {"unc_sensitivities", py_unc_sensitivities, METH_VARARGS,
+     "unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat, "
+     "bone, colour, qstep, kink_sigmas, out) -> status: one first-order uncertainty refresh "
+     "(2D)"},
+    {"unc_check", py_unc_check, METH_VARARGS,
+     "unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd, "
+     "check) -> (stale, top, ties): the per-input staleness check and flags"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {
