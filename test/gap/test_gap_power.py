@@ -17,11 +17,14 @@ EFFECT, PARAM = 'co_contraction_thickening', 'gain_m_per_nm'
 def test_below_power_limit_finds_nothing_and_plan_says_so(tmp_path: Path) -> None:
     out = tmp_path / 'plan'
     argv = ['plan', '--protocol', 'tiny', '--effect', EFFECT, '--subjects', '1']
+    argv += ['--subject-levels', '1']  # the strong end only (the numbers: the next test)
     assert cli.main([*argv, '--out', str(out)]) == 0
     rep = json.loads((out / 'power.json').read_text())
     power = rep['effects'][EFFECT]
     # and on another hand (test_power_on_other_hands checks the numbers)
-    assert list(rep['other_subjects']['effects']) == [EFFECT]
+    other = rep['other_subjects']['effects'][EFFECT]
+    assert list(rep['other_subjects']['effects']) == [EFFECT] and len(other['levels']) == 1
+    assert other['levels'][0][PARAM] == 0.006  # the strong end
     assert 'On other hands (1 drawn' in (out / 'power.md').read_text()
     limit, below = power['smallest_detectable'], power['largest_undetectable']
     assert power['parameter'] == PARAM and power['direction'] == 'above'

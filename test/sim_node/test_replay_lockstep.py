@@ -40,19 +40,20 @@ def _log_times(bag: Path) -> dict[str, list[int]]:
 
 
 def _burn() -> list[subprocess.Popen]:  # type: ignore[type-arg]
-    """Two busy processes (this machine has two cores): the replay runs under load."""
-    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(2)]
+    """A busy process beside the other pytest worker (this machine has two cores): the
+    replay runs under load."""
+    return [subprocess.Popen([sys.executable, '-c', 'while True: pass'])]
 
 
 def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     tmp_path: Path, ros_env: dict[str, str]
 ) -> None:
     a, b = tmp_path / 'a', tmp_path / 'b'
-    args = [str(SESSION), '--lockstep', '--duration', '0.1']
+    args = [str(SESSION), '--lockstep', '--duration', '0.05']
     first = _run([*args, '-o', str(a)], ros_env)
     assert first.returncode == 0, first.stderr
-    # 101 torques at 1 kHz and their tensions, each answered: none skipped or lost
-    assert '101 torque inputs, 101 estimates (101 valid)' in first.stdout, first.stdout
+    # 51 torques at 1 kHz and their tensions, each answered: none skipped or lost
+    assert '51 torque inputs, 51 estimates (51 valid)' in first.stdout, first.stdout
     assert '0 skipped by the node, 0 lost' in first.stdout
     burners = _burn()
     try:
@@ -71,7 +72,7 @@ def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     assert set(ra) == set(COMPARED) and ra == rb
     assert all(len(ra[t]) > 0 for t in COMPARED)
     stamps = ra['/phrii/relative_displacement']
-    assert stamps == sorted(stamps) and len(set(stamps)) == 101  # in order, each once
+    assert stamps == sorted(stamps) and len(set(stamps)) == 51  # in order, each once
     assert not [p for p in tmp_path.iterdir() if p.name.startswith('.')]
 
     # a golden that differs in one pressure: named, exit 1

@@ -217,6 +217,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             args.noise_position,
             args.mocap_rate,
             args.subjects,
+            args.subject_levels,
             effects=args.effect,
         )
     text = write_power(rep, Path(args.out) if args.out else None)
@@ -291,6 +292,14 @@ def parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         help='also the power on this many other hands (each its own model-form error)',
+    )
+    p.add_argument(
+        '--subject-levels',
+        type=int,
+        default=5,
+        choices=range(1, 21),
+        metavar='1..20',
+        help='magnitudes tried on the other hands, from near absent to strong (default 5)',
     )
     p.add_argument('--out', help='directory for power.json and power.md')
     p.set_defaults(func=cmd_plan)

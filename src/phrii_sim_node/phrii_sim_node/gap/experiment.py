@@ -243,7 +243,7 @@ def subject_power(
     for e in effects or catalogue.names():
         mag = catalogue.MAGNITUDE[e]
         rows: list[dict[str, Any]] = []
-        for fr in np.linspace(0.15, 1.0, levels):
+        for fr in np.linspace(1.0 if levels == 1 else 0.15, 1.0, levels):
             value = _magnitude(mag, float(fr))
             shares, evid = [], []
             for hand in hands:
