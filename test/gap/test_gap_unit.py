@@ -104,7 +104,7 @@ def test_compiled_sequence_equals_the_python_path(
     kernel_sequence = runner.kernel.sequence
 
     def fewer(*a: Any) -> tuple[int, int]:
-        return kernel_sequence(*a[:-2], c_iterations, a[-1])
+        return kernel_sequence(*a[:10], c_iterations, *a[11:])
 
     monkeypatch.setattr(runner.kernel, 'sequence', fewer)
     calls = _python_rows(monkeypatch)
@@ -112,6 +112,8 @@ def test_compiled_sequence_equals_the_python_path(
     assert calls[0] > 0
     if c_iterations == 2:
         assert calls[0] > len(times) // 2  # most rows went back to Python
+    else:  # the first row and the sub-steps across the two pretension changes
+        assert calls[0] <= 3
     np.testing.assert_array_equal(tr.q, np.array([e.q for e in eqs]))
     np.testing.assert_array_equal(tr.lam, np.array([e.lam for e in eqs]))
     np.testing.assert_array_equal(tr.channels(), runner.outputs_of(model, eqs))
@@ -119,7 +121,13 @@ def test_compiled_sequence_equals_the_python_path(
     slip = np.array([e.history.slip[:, 0] for e in eqs])
     np.testing.assert_array_equal(tr.out[:, :U], slip)
     np.testing.assert_array_equal(tr.out[:, U : 2 * U], [e.history.relax for e in eqs])
-    assert np.abs(slip).max() > 1e-6  # the sites slipped (sub-steps were taken)
+    assert np.abs(slip).max() > 1e-6  # the sites slipped
+    # steps into rows after a slipping row, within one pretension: sub-steps (in C at 60)
+    U_ = model.n_sites
+    slipping = (tr.out[:-1, 2 * U_ : 3 * U_] == 2).any(axis=1)
+    long_step = np.diff(times) > 1.5 * 0.01
+    same = (np.diff(pre) == 0) & (np.diff(tq) != 0)
+    assert np.count_nonzero(slipping & long_step & same) >= 5
     tr2 = runner.track_sequence(model, times, u, warm, 0.01)
     np.testing.assert_array_equal(tr2.q, np.array([e.q for e in eqs2]))
     np.testing.assert_array_equal(tr2.channels(), runner.outputs_of(model, eqs2))

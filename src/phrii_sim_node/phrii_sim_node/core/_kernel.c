@@ -892,32 +892,84 @@ done:
     return ret;
 }
 
+/* What slip sub-steps need (gap.runner.solve_sequence's loop): the torque-driven inputs
+ * of every row and how they enter (model.input_loads), the Maxwell time constants, and the
+ * sub-step length. */
+typedef struct {
+    long nc, NM, T;
+    const long long *mcol, *tcol; /* moment / thickening entries: columns of useq */
+    const double *msign, *tgain, *tau, *fac_sub;
+    double slip_dt; /* <= 0: no sub-steps in C */
+    const double *useq, *times;
+    const long long *group;
+} Steps;
+
+/* Overwrite an input buffer's thickening and moments with those of the torque inputs uk
+ * (model.input_loads) and its Maxwell factor with fac. */
+static void load_inputs(const Net *z, const Steps *st, const double *uk, const double *fac,
+                        double *inp) {
+    const long d = z->d, kd = d - 1, U = z->U;
+    const long o_thick = (2 * d + d * kd) * U, o_fac = o_thick + (2 + kd) * U;
+    const long o_tau = o_fac + U + 3 * z->S + d * z->NF;
+    double torque = 0.0;
+    for (long j = 0; j < st->T; j++) torque += fabs(uk[st->tcol[j]]);
+    for (long u = 0; u < U; u++) inp[o_thick + u] = st->tgain[u] * torque;
+    for (long e = 0; e < st->NM; e++) inp[o_tau + e] = st->msign[e] * uk[st->mcol[e]];
+    memcpy(inp + o_fac, fac, sizeof(double) * U);
+}
+
+/* The history of a finished row carried into an input buffer (gap.runner.carried_history). */
+static void carry(const Net *z, const double *prev, double *inp) {
+    const long U = z->U, so = slip_offset(z);
+    memcpy(inp + so, prev, sizeof(double) * U); /* slip (2D: one per site) */
+    for (long u = 0; u < U; u++) {
+        double r = prev[U + u];
+        inp[so + U + u] = r < 0.0 ? 0.0 : r;
+    }
+}
+
+static int slips(const double *out, long U) {
+    for (long u = 0; u < U; u++)
+        if (out[2 * U + u] == 2.0) return 1; /* ContactState.SLIPPING */
+    return 0;
+}
+
 /* sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter,
- *          Q, LAM, OUT, start) -> (row, status)
+ *          Q, LAM, OUT, start, steps_i, steps_d, useq, times, group) -> (row, status)
  * Static 2D solves of rows start.. of a quasi-static sequence, each as newton followed by
  * finish, warm-started from warm_q/warm_lam (None: no warm start) and then from the row
  * before, with that row's history carried (its Maxwell states held at zero compression or
  * more: gap.runner.carried_history). Row start - 1 of Q, LAM, OUT must hold a solved row.
  *   inp:  (n, input_len) per-row input buffers; their slip and relax entries are ignored
  *   bone: (n, 6 x bones) per-row bone poses, as finish takes them
- *   sub:  (n,) nonzero where the step into the row needs sub-steps if the row before slips
+ *   sub:  (n,) nonzero where the step into the row is longer than 1.5 slip sub-steps
  *   Q (n, N), LAM (n, m), OUT (n, finish_len): written row by row
+ *   steps_i: nc, NM, T, moment columns (NM), thickening columns (T)
+ *   steps_d: slip_dt, moment signs (NM), thickening gains (U), Maxwell tau (U), the
+ *            Maxwell factor of one sub-step (U)
+ *   useq (n, nc): the torque-driven inputs of each row; times (n); group (n): rows of one
+ *            group differ only in those inputs
+ * While the row before slips, the step into a marked row is taken in sub-steps of slip_dt
+ * (inputs interpolated, each from the sub-step before, no warm start), as
+ * gap.runner.solve_sequence takes them; between rows of two groups that is left to Python.
  * Returns (n, 0) when every row is solved, else the first row it did not solve and why:
- * the Newton status of its last start, or -1 when that row needs slip sub-steps. */
+ * the Newton status of its last start, or -1 when that row's sub-steps are Python's. */
 static PyObject *py_sequence(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *o[14];
+    PyObject *o[19];
     double tol;
     long max_iter, start;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOdlOOOl", &o[0], &o[1], &o[10], &o[11], &o[2], &o[12],
-                          &o[3], &o[4], &o[5], &tol, &max_iter, &o[6], &o[7], &o[8], &start))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOdlOOOlOOOOO", &o[0], &o[1], &o[10], &o[11], &o[2],
+                          &o[12], &o[3], &o[4], &o[5], &tol, &max_iter, &o[6], &o[7], &o[8],
+                          &start, &o[13], &o[14], &o[15], &o[16], &o[17]))
         return NULL;
-    Buf bf[14];
+    Buf bf[19];
     memset(bf, 0, sizeof(bf));
     PyObject *ret = NULL;
     Solver sv = {0};
     double *work = NULL;
     Net z;
+    Steps st;
     long nbones, nref, row = 0;
     int status = 0;
     /* load_net takes o[0..2]; o[2] (all rows) is checked for one row here, then for n */
@@ -942,19 +994,58 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
     if (take(o[6], &bf[6], 1, 8 * N * n, "Q") < 0) goto done;
     if (take(o[7], &bf[7], 1, 8 * m * n, "LAM") < 0) goto done;
     if (take(o[8], &bf[8], 1, 8 * nout * n, "OUT") < 0) goto done;
+    if (take(o[13], &bf[13], 0, 8 * 3, "steps_i") < 0) goto done;
+    {
+        const long long *si = (const long long *)bf[13].b.buf;
+        st.nc = (long)si[0];
+        st.NM = (long)si[1];
+        st.T = (long)si[2];
+        if (st.NM != z.NM || st.T < 0 || st.nc < 0 ||
+            bf[13].b.len < 8 * (3 + st.NM + st.T)) {
+            PyErr_SetString(PyExc_ValueError, "kernel: steps_i layout does not fit the network");
+            goto done;
+        }
+        st.mcol = si + 3;
+        st.tcol = si + 3 + st.NM;
+        for (long j = 0; j < st.NM + st.T; j++)
+            if (st.mcol[j] < 0 || st.mcol[j] >= st.nc) {
+                PyErr_SetString(PyExc_ValueError, "kernel: steps_i column out of range");
+                goto done;
+            }
+    }
+    if (take(o[14], &bf[14], 0, 8 * (1 + st.NM + 3 * U), "steps_d") < 0) goto done;
+    {
+        const double *sd = (const double *)bf[14].b.buf;
+        st.slip_dt = sd[0];
+        st.msign = sd + 1;
+        st.tgain = st.msign + st.NM;
+        st.tau = st.tgain + U;
+        st.fac_sub = st.tau + U;
+    }
+    if (take(o[15], &bf[15], 0, 8 * st.nc * n, "useq") < 0) goto done;
+    if (take(o[16], &bf[16], 0, 8 * n, "times") < 0) goto done;
+    if (take(o[17], &bf[17], 0, 8 * n, "group") < 0) goto done;
+    st.useq = (const double *)bf[15].b.buf;
+    st.times = (const double *)bf[16].b.buf;
+    st.group = (const long long *)bf[17].b.buf;
     if (start < 1 || start > n) {
         PyErr_Format(PyExc_ValueError, "kernel: sequence start %ld outside 1..%ld", start, n);
         goto done;
     }
-    /* per row: its input buffer (history from the row before), F, K, C, site fields */
+    /* per row: its input buffer, F, K, C, site fields and tensions (finish reads the last
+     * two as one run), a sub-step's state (q, lam, finished outputs), its torque inputs and
+     * the last step's Maxwell factor */
     const long nsite = (2 + 3 * (z.d - 1)) * U;
-    work = (double *)malloc(sizeof(double) * (ninp + N + 2 * N * N + nsite + z.S));
+    work = (double *)malloc(sizeof(double) * (ninp + N + 2 * N * N + nsite + z.S + N + m +
+                                              2 * nout + st.nc + U + 1));
     if (!work) {
         PyErr_NoMemory();
         goto done;
     }
     double *inp = work, *F = inp + ninp, *K = F + N, *C = K + N * N, *site = C + N * N;
-    double *tension = site + nsite; /* right after the site fields: finish reads both */
+    double *tension = site + nsite;
+    double *qs = tension + z.S, *ls = qs + N, *os = ls + m, *ofin = os + nout, *uk = ofin + nout;
+    double *fac = uk + st.nc;
     if (solver_init(&sv, &z, F, K, C, site, tension) < 0) goto done;
     const double *inp_all = (const double *)bf[2].b.buf, *bone = (const double *)bf[12].b.buf;
     const double *wq = warm ? (const double *)bf[3].b.buf : NULL;
@@ -962,35 +1053,60 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
     const unsigned char *sub = (const unsigned char *)bf[5].b.buf;
     double *Q = (double *)bf[6].b.buf, *LAM = (double *)bf[7].b.buf, *OUT = (double *)bf[8].b.buf;
     const double *as = (const double *)bf[11].b.buf;
-    const long so = slip_offset(&z);
     row = n;
     Py_BEGIN_ALLOW_THREADS
     for (long i = start; i < n; i++) {
         const double *prev = OUT + nout * (i - 1);
-        if (sub[i]) {
-            int slipping = 0;
-            for (long u = 0; u < U; u++)
-                if (prev[2 * U + u] == 2.0) slipping = 1;
-            if (slipping) {
+        const double *qp = Q + N * (i - 1), *lp = LAM + m * (i - 1);
+        int it;
+        double rmax;
+        memcpy(inp, inp_all + ninp * i, sizeof(double) * ninp);
+        if (sub[i] && slips(prev, U)) {
+            if (!(st.slip_dt > 0.0) || st.group[i] != st.group[i - 1]) {
                 row = i;
                 status = -1;
                 break;
             }
+            /* sub-steps towards row i while the contact slips (solve_sequence's loop) */
+            double t = st.times[i], t_prev = st.times[i - 1];
+            const double *ui = st.useq + st.nc * i;
+            memcpy(uk, st.useq + st.nc * (i - 1), sizeof(double) * st.nc);
+            memcpy(qs, qp, sizeof(double) * N);
+            memcpy(ls, lp, sizeof(double) * m);
+            memcpy(os, prev, sizeof(double) * nout);
+            status = 0;
+            while (t - t_prev > 1.5 * st.slip_dt && slips(os, U)) {
+                double frac = st.slip_dt / (t - t_prev);
+                for (long c = 0; c < st.nc; c++) uk[c] = uk[c] + (ui[c] - uk[c]) * frac;
+                load_inputs(&z, &st, uk, st.fac_sub, inp);
+                carry(&z, os, inp);
+                bind_inputs(&z, inp);
+                status = newton_core(&z, &sv, qs, ls, tol, max_iter, &it, &rmax);
+                if (status != 0) break;
+                finish_core(&z, site, qs, ai, as, bone + 6 * nbones * i, ofin);
+                memcpy(os, ofin, sizeof(double) * nout);
+                t_prev += st.slip_dt;
+            }
+            if (status != 0) {
+                row = i;
+                break;
+            }
+            /* then the step into row i from the last sub-step, over what is left */
+            double dt = t - t_prev > 0.0 ? t - t_prev : 0.0;
+            for (long u = 0; u < U; u++) fac[u] = 1.0 / (1.0 + dt / st.tau[u]);
+            memcpy(inp, inp_all + ninp * i, sizeof(double) * ninp);
+            load_inputs(&z, &st, ui, fac, inp);
+            prev = os;
+            qp = qs;
+            lp = ls;
         }
-        memcpy(inp, inp_all + ninp * i, sizeof(double) * ninp);
-        memcpy(inp + so, prev, sizeof(double) * U); /* slip (2D: one per site) */
-        for (long u = 0; u < U; u++) {
-            double r = prev[U + u];
-            inp[so + U + u] = r < 0.0 ? 0.0 : r;
-        }
+        carry(&z, prev, inp);
         bind_inputs(&z, inp);
         double *q = Q + N * i, *lam = LAM + m * i;
-        int it;
-        double rmax;
         status = 1;
         for (int g = warm ? 0 : 1; g < 2 && status != 0; g++) {
-            memcpy(q, g == 0 ? wq + N * i : Q + N * (i - 1), sizeof(double) * N);
-            memcpy(lam, g == 0 ? wl + m * i : LAM + m * (i - 1), sizeof(double) * m);
+            memcpy(q, g == 0 ? wq + N * i : qp, sizeof(double) * N);
+            memcpy(lam, g == 0 ? wl + m * i : lp, sizeof(double) * m);
             status = newton_core(&z, &sv, q, lam, tol, max_iter, &it, &rmax);
         }
         if (status != 0) {
@@ -1002,7 +1118,7 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS
     ret = Py_BuildValue("li", row, status);
 done:
-    for (int k = 0; k < 14; k++)
+    for (int k = 0; k < 19; k++)
         if (bf[k].held) PyBuffer_Release(&bf[k].b);
     solver_free(&sv);
     free(work);
@@ -1959,7 +2075,8 @@ static PyMethodDef methods[] = {
      "outputs after a converged solve"},
     {"sequence", py_sequence, METH_VARARGS,
      "sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter, Q, "
-     "LAM, OUT, start) -> (row, status): static 2D solves of a quasi-static sequence"},
+     "LAM, OUT, start, steps_i, steps_d, useq, times, group) -> (row, status): static 2D "
+     "solves of a quasi-static sequence, slip sub-steps included"},
     {"plate_batch", py_plate_batch, METH_VARARGS,
      "plate_batch(ints, shared, x, dk, kt, loads, active, c, R, fn, delta, iterations_status) "
      "-> None: the design sweep's rigid-plate equilibria of the active members, one at a time"},
@@ -1981,7 +2098,7 @@ static struct PyModuleDef module = {
 };
 
 /* bumped with every change of the array layout; kernel.py refuses a stale build */
-#define LAYOUT_VERSION 6
+#define LAYOUT_VERSION 7
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *mod = PyModule_Create(&module);

@@ -292,21 +292,70 @@ def sequence(
     tol: float,
     max_iter: int,
     max_step: float,
+    steps: tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, NDArray[np.int64]],
 ) -> tuple[int, int]:
     """Static solves (newton, then finish) of rows ``start``.. of a sequence in C, each
     from ``warm`` (positions, multipliers per row) and then from the row before, whose
     history it carries (Maxwell states held at zero compression or more); rows of
-    ``Q``, ``LAM``, ``OUT`` written. (n, 0) when all are solved, else the first row not
-    solved and the Newton status of its last start, or -1 where ``sub`` marks a row
-    whose step needs slip sub-steps and the row before slips."""
+    ``Q``, ``LAM``, ``OUT`` written. Where ``sub`` marks a row and the row before slips,
+    the step is taken in slip sub-steps as ``gap.runner.solve_sequence`` takes them;
+    ``steps`` (:func:`sequence_steps`) says how. (n, 0) when all are solved, else the
+    first row not solved and the Newton status of its last start, or -1 where its
+    sub-steps cross a change of the non-torque inputs (left to Python)."""
     assert _c is not None and model.dim == 2
     lay = layout(model, max_step)
     aints, astat = _attachment_layout(model)
     wq, wl = warm if warm is not None else (None, None)
     row, status = _c.sequence(
-        lay.ints, lay.stat, aints, astat, inp, bone, wq, wl, sub, tol, max_iter, Q, LAM, OUT, start
+        lay.ints,
+        lay.stat,
+        aints,
+        astat,
+        inp,
+        bone,
+        wq,
+        wl,
+        sub,
+        tol,
+        max_iter,
+        Q,
+        LAM,
+        OUT,
+        start,
+        *steps,
     )
     return int(row), int(status)
+
+
+def sequence_steps(
+    model: Model,
+    inputs: FloatArray,
+    times: FloatArray,
+    group: NDArray[np.int64],
+    slip_dt: float | None,
+    fac_sub: FloatArray,
+) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """What ``sequence`` needs for slip sub-steps: the columns of the torque-driven inputs
+    and how they enter (as :func:`model.input_loads`), ``slip_dt`` [s] (None: none), the
+    Maxwell time constants and one sub-step's Maxwell factor ``fac_sub`` (U,), and per
+    row those inputs, its time [s] and its group (rows that differ only in them)."""
+    mi, ti = model.moment_input.tolist(), model.thickening_inputs.tolist()
+    cols = sorted(set(mi) | set(ti))
+    ints = np.array(
+        [len(cols), len(mi), len(ti), *(cols.index(c) for c in mi), *(cols.index(c) for c in ti)],
+        dtype=np.int64,
+    )
+    dbl = np.concatenate(
+        [[slip_dt or 0.0], model.moment_sign, model.thicken_gain, model.tau, fac_sub]
+    ).astype(float)
+    useq = np.ascontiguousarray(inputs[:, cols], dtype=float)
+    return (
+        ints,
+        dbl,
+        useq,
+        np.ascontiguousarray(times, dtype=float),
+        np.ascontiguousarray(group, dtype=np.int64),
+    )
 
 
 def _attachment_layout(model: Model) -> tuple[NDArray[np.int64], FloatArray]:

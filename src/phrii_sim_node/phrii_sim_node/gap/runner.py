@@ -11,14 +11,15 @@ about a third of the iterations. When a Newton solve fails, the input change is
 taken in sub-steps (a continuation) before giving up.
 
 :func:`track_sequence` takes the same steps with the compiled kernel's ``sequence``: the
-rows Newton solves from a start are solved in one call into C (with the history update
-and the outputs), the first row, slip sub-steps and every fall-back in Python; the
+rows Newton solves from a start are solved in one call into C (with the history update,
+the outputs and slip sub-steps), the first row and every fall-back in Python; the
 results are bit-equal to :func:`solve_sequence` (tested), about 5x faster on a session.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -238,10 +239,10 @@ def compiled_sequence(model: Model) -> bool:
 
 def _rows(
     model: Model, times: FloatArray, inputs: FloatArray, slip_dt: float | None
-) -> tuple[FloatArray, FloatArray, NDArray[np.uint8]]:
-    """The kernel's per-row input buffers and bone poses, and which steps need slip
-    sub-steps, for a sequence. Rows that differ only in torque share one
-    :func:`prepare` (geometry, pretension, fastened straps)."""
+) -> tuple[FloatArray, FloatArray, NDArray[np.uint8], Any]:
+    """The kernel's per-row input buffers and bone poses, which steps may need slip
+    sub-steps, and what the kernel needs to take them, for a sequence. Rows that differ
+    only in torque share one :func:`prepare` (geometry, pretension, fastened straps)."""
     bad = ~np.isfinite(inputs).all(axis=1) | (inputs[:, model.pretension_index] < 0.0).any(axis=1)
     if bad.any():
         prepare(model, inputs[int(np.argmax(bad))])  # raises, naming the input
@@ -265,7 +266,9 @@ def _rows(
     sub = np.zeros(n, dtype=np.uint8)
     if slip_dt is not None:
         sub[1:] = np.diff(times) > 1.5 * slip_dt
-    return inp, bone, sub
+    fac_sub = relax_factor(model, slip_dt) if slip_dt is not None else np.zeros(model.n_sites)
+    steps = kernel.sequence_steps(model, inputs, times, group.ravel(), slip_dt, fac_sub)
+    return inp, bone, sub, steps
 
 
 def track_sequence(
@@ -278,15 +281,15 @@ def track_sequence(
 ) -> Track:
     """:func:`solve_sequence` (the same steps, starts and fall-backs, so the same
     equilibria) with the rows that Newton solves from a start done in one call into C;
-    the first row, slip sub-steps and fall-backs run in Python. Needs
-    :func:`compiled_sequence`."""
+    slip sub-steps too, unless they cross a change of pretension or angle; the first row
+    and every fall-back run in Python. Needs :func:`compiled_sequence`."""
     times = np.asarray(times, dtype=float)
     inputs = np.ascontiguousarray(inputs, dtype=float)
     n = len(times)
     tr = Track(model, n)
     if n == 0:
         return tr
-    inp, bone, sub = _rows(model, times, inputs, slip_dt)
+    inp, bone, sub, steps = _rows(model, times, inputs, slip_dt)
     wq = None if warm is None else (warm.q, warm.lam)
 
     def warm_eq(i: int) -> Equilibrium | None:
@@ -296,7 +299,7 @@ def track_sequence(
     i = 1
     while i < n:
         row, _ = kernel.sequence(
-            model, inp, bone, wq, sub, tr.q, tr.lam, tr.out, i, 1e-10, 60, MAX_STEP_M
+            model, inp, bone, wq, sub, tr.q, tr.lam, tr.out, i, 1e-10, 60, MAX_STEP_M, steps
         )
         if row >= n:
             break
