@@ -221,9 +221,9 @@ def test_kernel_finish_refuses_a_bad_layout() -> None:
 
 
 @needs_kernel
-def test_kernel_failure_falls_back_to_reference_reason() -> None:
-    # one iteration allowed: the kernel does not converge, the Python path repeats the
-    # solve and raises with its reason (the same message with or without the kernel)
+def test_kernel_failure_gives_the_reference_reason() -> None:
+    # one iteration allowed: the kernel does not converge and raises with the reference
+    # Newton's reason (the same message, residual included, with or without the kernel)
     m, r = _pair(0)
     u = m.inputs({'mcp_torque': 0.45, 'pretension:proximal_strap': 2.0})
     prep = prepare(m, u)

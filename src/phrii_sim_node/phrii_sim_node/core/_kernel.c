@@ -585,7 +585,8 @@ static void solver_free(Solver *s) {
 
 /* Newton from (q, lam), both updated in place, as solvers._newton; the status (0
  * converged, 1 iteration limit, 2 singular, 3 non-finite step, 4 diverged), the
- * iterations and max |r[:N]| at the last point. Needs no Python (GIL released). */
+ * iterations and max |r[:N]| at the last point (on failure: the residual norm Newton
+ * judged, forces and 1e3 x constraints). Needs no Python (GIL released). */
 static int newton_core(const Net *z, Solver *s, double *q, double *lam, double tol,
                        long max_iter, int *it_out, double *rmax_out) {
     const long N = z->N, D = z->D;
@@ -637,11 +638,12 @@ static int newton_core(const Net *z, Solver *s, double *q, double *lam, double t
             break;
         }
     }
-    /* F, K, C, site, tension hold the last evaluated point, which is the accepted one */
+    /* F, K, C, site, tension hold the last evaluated point, which is the accepted one;
+     * on failure the residual reported is the norm Newton judged (as the reference says) */
     double rmax = 0.0;
     for (long k = 0; k < N; k++) rmax = fmax(rmax, fabs(cur->r[k]));
     *it_out = it;
-    *rmax_out = rmax;
+    *rmax_out = status == 0 ? rmax : norm;
     return status;
 }
 
