@@ -942,15 +942,16 @@ static int slips(const double *out, long U) {
  * finish, warm-started from warm_q/warm_lam (None: no warm start) and then from the row
  * before, with that row's history carried (its Maxwell states held at zero compression or
  * more: gap.runner.carried_history). Row start - 1 of Q, LAM, OUT must hold a solved row.
- *   inp:  (n, input_len) per-row input buffers; their slip and relax entries are ignored
- *   bone: (n, 6 x bones) per-row bone poses, as finish takes them
+ *   inp:  (groups, input_len) an input buffer per group; the kernel writes each row's
+ *         torque terms (model.input_loads), Maxwell factor and history into a copy
+ *   bone: (groups, 6 x bones) the bone poses of each group, as finish takes them
  *   sub:  (n,) nonzero where the step into the row is longer than 1.5 slip sub-steps
  *   Q (n, N), LAM (n, m), OUT (n, finish_len): written row by row
  *   steps_i: nc, NM, T, moment columns (NM), thickening columns (T)
  *   steps_d: slip_dt, moment signs (NM), thickening gains (U), Maxwell tau (U), the
  *            Maxwell factor of one sub-step (U)
- *   useq (n, nc): the torque-driven inputs of each row; times (n); group (n): rows of one
- *            group differ only in those inputs
+ *   useq (n, nc): the torque-driven inputs of each row; times (n); group (n): each row's
+ *            group (rows of one group differ only in those inputs)
  * While the row before slips, the step into a marked row is taken in sub-steps of slip_dt
  * (inputs interpolated, each from the sub-step before, no warm start), as
  * gap.runner.solve_sequence takes them; between rows of two groups that is left to Python.
@@ -974,7 +975,7 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
     Steps st;
     long nbones, nref, row = 0;
     int status = 0;
-    /* load_net takes o[0..2]; o[2] (all rows) is checked for one row here, then for n */
+    /* load_net takes o[0..2]; o[2] (one buffer per group) is checked for one here */
     if (load_net(o, bf, &z) < 0) goto done;
     if (z.d != 2) {
         PyErr_SetString(PyExc_ValueError, "kernel: sequence covers 2D networks");
@@ -982,13 +983,15 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
     }
     const long N = z.N, m = z.m, U = z.U;
     const Py_ssize_t ninp = input_len(&z);
-    const long n = (long)(bf[2].b.len / (8 * ninp));
+    const long ng = (long)(bf[2].b.len / (8 * ninp));
+    if (take(o[16], &bf[16], 0, 0, "times") < 0) goto done;
+    const long n = (long)(bf[16].b.len / 8);
     if (take(o[10], &bf[10], 0, 8 * 2, "aints") < 0) goto done;
     if (check_attachments(&z, &bf[10], &nbones, &nref) < 0) goto done;
     const long long *ai = (const long long *)bf[10].b.buf;
     const long nout = finish_len(&z, ai);
     if (take(o[11], &bf[11], 0, 8 * (U + nref), "astat") < 0) goto done;
-    if (take(o[12], &bf[12], 0, 8 * 6 * nbones * n, "bone") < 0) goto done;
+    if (take(o[12], &bf[12], 0, 8 * 6 * nbones * ng, "bone") < 0) goto done;
     int warm = o[3] != Py_None;
     if (warm && take(o[3], &bf[3], 0, 8 * N * n, "warm_q") < 0) goto done;
     if (warm && take(o[4], &bf[4], 0, 8 * m * n, "warm_lam") < 0) goto done;
@@ -1025,11 +1028,16 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
         st.fac_sub = st.tau + U;
     }
     if (take(o[15], &bf[15], 0, 8 * st.nc * n, "useq") < 0) goto done;
-    if (take(o[16], &bf[16], 0, 8 * n, "times") < 0) goto done;
     if (take(o[17], &bf[17], 0, 8 * n, "group") < 0) goto done;
     st.useq = (const double *)bf[15].b.buf;
     st.times = (const double *)bf[16].b.buf;
     st.group = (const long long *)bf[17].b.buf;
+    for (long i = 0; i < n; i++)
+        if (st.group[i] < 0 || st.group[i] >= ng) {
+            PyErr_Format(PyExc_ValueError, "kernel: sequence row %ld in group %lld of %ld", i,
+                         st.group[i], ng);
+            goto done;
+        }
     if (start < 1 || start > n) {
         PyErr_Format(PyExc_ValueError, "kernel: sequence start %ld outside 1..%ld", start, n);
         goto done;
@@ -1060,9 +1068,13 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
     for (long i = start; i < n; i++) {
         const double *prev = OUT + nout * (i - 1);
         const double *qp = Q + N * (i - 1), *lp = LAM + m * (i - 1);
+        const double *tmpl = inp_all + ninp * st.group[i];
+        const double *bone_i = bone + 6 * nbones * st.group[i];
+        const double *ui = st.useq + st.nc * i;
         int it;
         double rmax;
-        memcpy(inp, inp_all + ninp * i, sizeof(double) * ninp);
+        double t = st.times[i], t_prev = st.times[i - 1];
+        memcpy(inp, tmpl, sizeof(double) * ninp);
         if (sub[i] && slips(prev, U)) {
             if (!(st.slip_dt > 0.0) || st.group[i] != st.group[i - 1]) {
                 row = i;
@@ -1070,8 +1082,6 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
                 break;
             }
             /* sub-steps towards row i while the contact slips (solve_sequence's loop) */
-            double t = st.times[i], t_prev = st.times[i - 1];
-            const double *ui = st.useq + st.nc * i;
             memcpy(uk, st.useq + st.nc * (i - 1), sizeof(double) * st.nc);
             memcpy(qs, qp, sizeof(double) * N);
             memcpy(ls, lp, sizeof(double) * m);
@@ -1085,7 +1095,7 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
                 bind_inputs(&z, inp);
                 status = newton_core(&z, &sv, qs, ls, tol, max_iter, &it, &rmax);
                 if (status != 0) break;
-                finish_core(&z, site, qs, ai, as, bone + 6 * nbones * i, ofin);
+                finish_core(&z, site, qs, ai, as, bone_i, ofin);
                 memcpy(os, ofin, sizeof(double) * nout);
                 t_prev += st.slip_dt;
             }
@@ -1094,14 +1104,14 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
                 break;
             }
             /* then the step into row i from the last sub-step, over what is left */
-            double dt = t - t_prev > 0.0 ? t - t_prev : 0.0;
-            for (long u = 0; u < U; u++) fac[u] = 1.0 / (1.0 + dt / st.tau[u]);
-            memcpy(inp, inp_all + ninp * i, sizeof(double) * ninp);
-            load_inputs(&z, &st, ui, fac, inp);
             prev = os;
             qp = qs;
             lp = ls;
         }
+        /* the row's own torque terms and its step's Maxwell factor (solvers.relax_factor) */
+        double dt = t - t_prev > 0.0 ? t - t_prev : 0.0;
+        for (long u = 0; u < U; u++) fac[u] = 1.0 / (1.0 + dt / st.tau[u]);
+        load_inputs(&z, &st, ui, fac, inp);
         carry(&z, prev, inp);
         bind_inputs(&z, inp);
         double *q = Q + N * i, *lam = LAM + m * i;
@@ -1115,7 +1125,7 @@ static PyObject *py_sequence(PyObject *self, PyObject *args) {
             row = i;
             break;
         }
-        finish_core(&z, site, q, ai, as, bone + 6 * nbones * i, OUT + nout * i);
+        finish_core(&z, site, q, ai, as, bone_i, OUT + nout * i);
     }
     Py_END_ALLOW_THREADS
     ret = Py_BuildValue("li", row, status);

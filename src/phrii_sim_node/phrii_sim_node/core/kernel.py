@@ -28,8 +28,9 @@ After a converged solve, ``finish`` does in C what ``solvers._update_history`` a
 ``outputs.estimate`` do in Python (the per-input work of the live node besides the
 solve): the history update, contact states, pressures, attachment poses and strap
 tensions, from the same buffers plus a per-model attachment layout (:func:`finish`; 2D).
-``sequence`` does both for every row of a quasi-static sequence in one call (2D), given
-per-row input buffers (:func:`sequence_rows`) and each row's history from the row before.
+``sequence`` does both for every row of a quasi-static sequence in one call (2D), given an
+input buffer per pretension level (:func:`sequence_rows`), each row's torque inputs and
+time, and each row's history from the row before.
 """
 
 from __future__ import annotations
@@ -250,33 +251,17 @@ def _bone_row(prep: Prepared) -> FloatArray:
     return np.concatenate([prep.bone_R.reshape(-1, 4), prep.bone_o], axis=1).ravel()
 
 
-def sequence_rows(
-    model: Model,
-    preps: list[Prepared],
-    group: NDArray[np.int64],
-    thickening: FloatArray,
-    tau: FloatArray,
-    factor: FloatArray,
-) -> tuple[FloatArray, FloatArray]:
-    """Per-row input buffers (n, input length) and bone poses (n, 6 x bones) for
-    ``sequence``: row i is ``preps[group[i]]`` with its own thickening (n, U), moments
-    (n, entries) and Maxwell factor (n, U) (:func:`model.input_loads`, ``relax_factor``);
-    slip and relaxation are the kernel's to fill."""
+def sequence_rows(model: Model, preps: list[Prepared]) -> tuple[FloatArray, FloatArray]:
+    """``sequence``'s input buffers (groups, input length) and bone poses (groups, 6 x
+    bones), one per group of rows that differ only in torque (``preps``: one
+    :class:`Prepared` of each); the kernel writes each row's torque terms, Maxwell factor
+    and history into a copy."""
     U, N = model.n_sites, model.dim * model.n_nodes
     zero_u = np.zeros(U)
     tail = np.zeros(2 * N + 1)
-    kd = model.dim - 1
-    rows = np.stack([_inputs(p, np.zeros((U, kd)), zero_u, zero_u, tail) for p in preps])
-    inp = rows[group]
-    d, S, NF = model.dim, len(model.seg_i), len(model.force_node)
-    o_thick = (2 * d + d * kd) * U
-    o_fac = o_thick + (2 + kd) * U
-    o_tau = o_fac + U + 3 * S + d * NF
-    inp[:, o_thick : o_thick + U] = thickening
-    inp[:, o_fac : o_fac + U] = factor
-    inp[:, o_tau : o_tau + tau.shape[1]] = tau
-    bone = np.stack([_bone_row(p) for p in preps])[group]
-    return np.ascontiguousarray(inp), np.ascontiguousarray(bone)
+    rows = np.stack([_inputs(p, np.zeros((U, model.dim - 1)), zero_u, zero_u, tail) for p in preps])
+    bone = np.stack([_bone_row(p) for p in preps])
+    return np.ascontiguousarray(rows), np.ascontiguousarray(bone)
 
 
 def sequence(

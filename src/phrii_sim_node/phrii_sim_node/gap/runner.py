@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from ..core import kernel
 from ..core.backend import Backend
 from ..core.errors import InputError, SolverError
-from ..core.model import ContactState, Model, contact_states, input_loads
+from ..core.model import ContactState, Model, contact_states
 from ..core.outputs import estimate
 from ..core.solvers import (
     MAX_STEP_M,
@@ -240,9 +240,9 @@ def compiled_sequence(model: Model) -> bool:
 def _rows(
     model: Model, times: FloatArray, inputs: FloatArray, slip_dt: float | None
 ) -> tuple[FloatArray, FloatArray, NDArray[np.uint8], Any]:
-    """The kernel's per-row input buffers and bone poses, which steps may need slip
-    sub-steps, and what the kernel needs to take them, for a sequence. Rows that differ
-    only in torque share one :func:`prepare` (geometry, pretension, fastened straps)."""
+    """The kernel's input buffers and bone poses (one :func:`prepare` per group of rows
+    that differ only in torque: geometry, pretension, fastened straps), which steps may
+    need slip sub-steps, and the rows' torque inputs, times and groups, for a sequence."""
     bad = ~np.isfinite(inputs).all(axis=1) | (inputs[:, model.pretension_index] < 0.0).any(axis=1)
     if bad.any():
         prepare(model, inputs[int(np.argmax(bad))])  # raises, naming the input
@@ -251,18 +251,8 @@ def _rows(
     key[:, model.moment_input] = 0.0
     key[:, model.thickening_inputs] = 0.0
     _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    preps = [prepare(model, inputs[i]) for i in first]
-    thickening, tau = input_loads(model, inputs)
+    inp, bone = kernel.sequence_rows(model, [prepare(model, inputs[i]) for i in first])
     n = len(times)
-    dts = np.zeros(n)
-    dts[1:] = np.maximum(np.diff(times), 0.0)
-    factor = np.empty((n, model.n_sites))
-    for dt in np.unique(dts[1:]):
-        factor[1:][dts[1:] == dt] = relax_factor(model, float(dt))
-    factor[0] = relax_factor(model, None)
-    inp, bone = kernel.sequence_rows(
-        model, preps, group.ravel().astype(np.int64), thickening, tau, factor
-    )
     sub = np.zeros(n, dtype=np.uint8)
     if slip_dt is not None:
         sub[1:] = np.diff(times) > 1.5 * slip_dt
