@@ -25,6 +25,7 @@ from ..core.network import Network
 from ..io import session as ses
 from ..io.yamlio import dump_yaml, write_text_atomic
 from . import catalogue
+from . import discrepancy as disc
 from .data import Relative, make_points
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
 from .runner import Runner
@@ -262,7 +263,7 @@ def subject_power(
                 # the degrees of freedom
                 drop = max(base.chi2 - f.chi2, 0.0)
                 dof = max(base.n_res - base.k, 1)
-                phi = max(1.0, (base.chi2 - drop + dof) / dof)
+                phi = disc.dispersion(base.chi2 - drop + dof, base.n_res, base.k)
                 shares.append(float(drop / max(base.chi2, 1e-12)))
                 evid.append(float(drop / phi - (f.k - base.k) * math.log(f.n_res)))
             ok = [sh >= SHARE and ev > BIC_MARGIN for sh, ev in zip(shares, evid, strict=True)]
