@@ -187,3 +187,69 @@ def test_co_contraction_thickening_penalises_stiff_straps(net: Network) -> None:
     gain_thick = out[0.004, 1e6][0] - out[0.004, 3e4][0]
     assert gain_thick > gain_plain > 0.0
     assert out[0.004, 3e4][1] < 1.2 * out[0.004, 1e6][1]
+
+
+def from_rest(m: Model, pretension: float, torque: float) -> tuple[float, float]:
+    """(rotation under ``torque`` applied in one step from rest, rotation at rest) of the
+    metacarpal plate [deg]; the first is relative to the second, as in Fig. 11."""
+    e = Estimator(m)
+    pre = {'pretension:proximal_strap': pretension, 'pretension:distal_strap': pretension}
+    zero = e.step(0.0, m.inputs(pre)).estimate
+    s = e.step(1.0, m.inputs({**pre, 'mcp_torque': torque})).estimate
+    return abs(s.angle_deg() - zero.angle_deg()), zero.angle_deg()
+
+
+def elastic_strap_skin(tmp: Path) -> Network:
+    """The shipped network with the palmar straps' skin stretch kept on its elastin
+    branch (0.1 MPa, no collagen branch at strain 0.4)."""
+    doc = load_yaml((REPO / 'config' / 'maestro_index.yaml').read_text())
+    doc['materials']['skin_tension_elastin'] = {
+        'strain': [0.0],
+        'modulus_pa': [doc['materials']['skin_tension']['modulus_pa'][0]],
+        'viscosity_pa_s': doc['materials']['skin_tension']['viscosity_pa_s'],
+        'tissue': True,
+    }
+    for name in ('palm_strap', 'finger_strap'):
+        layers = [dict(x) for x in doc['sites'][name]['tangential_layers']]
+        layers[0]['material'] = 'skin_tension_elastin'
+        doc['sites'][name]['tangential_layers'] = layers
+    path = tmp / 'elastin.yaml'
+    path.write_text(dump_yaml(doc))
+    return load_network(path)
+
+
+PRETENSIONS = np.arange(2.0, 10.01, 0.5)
+
+
+def test_pretension_trend_on_a_fine_grid_and_why_flexion_departs(
+    net: Network, tmp_path: Path
+) -> None:
+    """§3.1.1: the angle falls with pretension. On the shipped network it does under
+    extension and at small flexion moments; at -0.3 N m it rises from 6 N on (issue 14
+    item 6). The cause, shown here: under flexion the palmar straps' skin is stretched past
+    its collagen breakpoint (strain 0.4, at 0.8 and 0.6 N), which pins the plate, so the angle under load
+    hardly changes with pretension, while the plate's own tilt at rest (from the linkage
+    bushing, growing with pretension) has the sign that adds to a flexion angle. With
+    the straps' skin kept on its elastin branch, the angle falls over the whole grid."""
+    m = compile_model(net)
+    for torque in (0.5, 0.3, 0.1, -0.1):
+        a = [from_rest(m, p, torque)[0] for p in PRETENSIONS]
+        assert np.all(np.diff(a) < 0.0), (torque, np.round(a, 3))
+    got = [from_rest(m, p, -0.3) for p in PRETENSIONS]
+    rel = np.array([g[0] for g in got])
+    rest = np.array([g[1] for g in got])
+    hi = PRETENSIONS >= 6.0
+    assert np.all(np.diff(rel[hi]) > 0.0)  # the departure the issue reports
+    assert np.all(np.diff(rest) < 0.0)  # the tilt at rest grows with pretension ...
+    loaded = rel + rest  # ... and the angle under load is nearly flat
+    assert np.ptp(loaded[hi]) < 0.1 * np.ptp(rest[hi]) + 0.05
+    strap = [m.site_names.index(n) for n in ('palm_strap', 'finger_strap')]
+    e = Estimator(m)
+    pre = {'pretension:proximal_strap': 8.0, 'pretension:distal_strap': 8.0}
+    e.step(0.0, m.inputs(pre))
+    s = e.step(1.0, m.inputs({**pre, 'mcp_torque': -0.3})).estimate
+    assert np.all(np.abs(s.tangential_force[strap]) > 2.0 * 0.8)  # past both breakpoints
+    elastin = compile_model(elastic_strap_skin(tmp_path))
+    for torque in (0.5, 0.3, 0.1, -0.1, -0.2, -0.3):
+        a = [from_rest(elastin, p, torque)[0] for p in PRETENSIONS]
+        assert np.all(np.diff(a) < 0.0), (torque, np.round(a, 3))
