@@ -226,11 +226,12 @@ def test_pretension_trend_on_a_fine_grid_and_why_flexion_departs(
 ) -> None:
     """§3.1.1: the angle falls with pretension. On the shipped network it does under
     extension and at small flexion moments; at -0.3 N m it rises from 6 N on (issue 14
-    item 6). The cause, shown here: under flexion the palmar straps' skin is stretched past
-    its collagen breakpoint (strain 0.4, at 0.8 and 0.6 N), which pins the plate, so the angle under load
-    hardly changes with pretension, while the plate's own tilt at rest (from the linkage
-    bushing, growing with pretension) has the sign that adds to a flexion angle. With
-    the straps' skin kept on its elastin branch, the angle falls over the whole grid."""
+    item 6). The cause, shown here: under flexion the palmar straps' skin is stretched
+    past its collagen breakpoint (strain 0.4, at 0.8 and 0.6 N), which pins the plate,
+    so the angle under load hardly changes with pretension, while the plate's own tilt
+    at rest (from the linkage bushing, growing with pretension) has the sign that adds
+    to a flexion angle. With the straps' skin kept on its elastin branch, the angle
+    falls over the whole grid."""
     m = compile_model(net)
     for torque in (0.5, 0.3, 0.1, -0.1):
         a = [from_rest(m, p, torque)[0] for p in PRETENSIONS]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -228,3 +229,33 @@ def test_console_script_help() -> None:
         check=True,
     )
     assert 'run' in out.stdout and 'synth' in out.stdout and 'plan' in out.stdout
+
+
+def test_one_process_and_two_give_the_same_report(
+    tiny_bag: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """Every parallel job starts from the same warm starts, whichever process runs it, so
+    the report does not depend on ``--jobs`` (before, fits differed from about the 9th
+    digit: a serial refinement inherited the candidate fit's equilibria, a process did not)."""
+    reps = []
+    for j in ('1', '2'):
+        out = tmp_path / j
+        assert (
+            cli.main(
+                [
+                    'run',
+                    '--measured',
+                    str(tiny_bag[0]),
+                    '--out',
+                    str(out),
+                    '--jobs',
+                    j,
+                    '--no-sensitivity',
+                ]
+            )
+            == 0
+        )
+        rep = json.loads((out / 'report.json').read_text())
+        rep.pop('run_time_s')
+        reps.append(json.dumps(rep, sort_keys=True).replace(str(tmp_path / j), 'OUT'))
+    assert reps[0] == reps[1]

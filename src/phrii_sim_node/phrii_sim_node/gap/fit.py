@@ -57,7 +57,7 @@ class Param:
 
 @dataclass
 class Session:
-    """a_cal measured session ready to fit: its points and its model runner."""
+    """A measured session ready to fit: its points and its model runner."""
 
     points: Points
     runner: Runner

@@ -323,6 +323,15 @@ class Runner:
             tuple[tuple[str, ...], bool], tuple[list[Equilibrium] | Track, FloatArray, FloatArray]
         ] = {}
 
+    def warm_starts(self) -> dict[Any, Any]:
+        """The warm starts kept so far (a copy, for :meth:`restore`)."""
+        return dict(self._warm)
+
+    def restore(self, warm: dict[Any, Any]) -> None:
+        """Keep only ``warm`` (from :meth:`warm_starts`): a run then does not depend on
+        which runs came before it in this process."""
+        self._warm = dict(warm)
+
     def run(self, model: Model, x: FloatArray | None = None, fallbacks: bool = True) -> FloatArray:
         """(n, 3) model outputs at the points (see :data:`CHANNELS`).
 

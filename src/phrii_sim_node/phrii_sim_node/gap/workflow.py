@@ -317,7 +317,21 @@ def fit_variant(
 
 def _fit_job(args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
     effects, base, new, nfev = args
+    _restore_warm()
     return fit_variant(_STATE['net'], _STATE['sessions'], effects, base, new, nfev)
+
+
+def _share(net: Network, sessions: list[Session]) -> None:
+    """State for the jobs of one parallel step. Every job starts from the warm starts the
+    runners hold now (:func:`_restore_warm`), whichever process runs it and whatever ran
+    there before, so ``--jobs 1`` and ``--jobs N`` give the same fits to the last bit."""
+    _STATE['net'], _STATE['sessions'] = net, sessions
+    _STATE['warm'] = [s.runner.warm_starts() for s in sessions]
+
+
+def _restore_warm() -> None:
+    for s, w in zip(_STATE['sessions'], _STATE['warm'], strict=True):
+        s.runner.restore(w)
 
 
 def fit_many(
@@ -327,16 +341,20 @@ def fit_many(
     n_jobs: int,
 ) -> list[Fit]:
     """Fits in parallel processes (fork: the runners' warm starts come along)."""
-    if n_jobs <= 1 or len(jobs) <= 1:
+    if len(jobs) <= 1:
         return [fit_variant(net, sessions, *j) for j in jobs]
     # a relaxing model is solved at 5x the instants (8757 against 1813 on a 136 s session):
     # those fits start first, so that the others fill the other process meanwhile
     order = sorted(range(len(jobs)), key=lambda i: 'viscoelastic_relaxation' not in jobs[i][0])
-    _STATE['net'], _STATE['sessions'] = net, sessions
+    _share(net, sessions)
     try:
-        with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context('fork')) as pool:
-            done = list(pool.map(_fit_job, [jobs[i] for i in order]))
+        if n_jobs <= 1:
+            done = [_fit_job(jobs[i]) for i in order]
+        else:
+            with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context('fork')) as pool:
+                done = list(pool.map(_fit_job, [jobs[i] for i in order]))
     finally:
+        _restore_warm()
         _STATE.clear()
     out: list[Fit] = [done[0]] * len(jobs)
     for k, i in enumerate(order):
@@ -599,6 +617,7 @@ def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
 
 def _score_job(args: tuple[Fit, str, Fit, float, int]) -> Candidate:
     f, effect, current, misfit_p, seed = args
+    _restore_warm()
     net, sessions = _STATE['net'], _STATE['sessions']
     f = at_least_off(net, sessions, f, effect, current)
     return judge(net, sessions, current, f, effect, misfit_p, np.random.default_rng(seed))
@@ -618,13 +637,14 @@ def score_many(
     with its own seeded generator), in parallel processes like :func:`fit_many`: run one
     after the other they were the serial half of a 136 s session's run."""
     jobs = [(f, e, current, misfit_p, sd) for f, e, sd in zip(fits, effects, seeds, strict=True)]
-    _STATE['net'], _STATE['sessions'] = net, sessions
+    _share(net, sessions)
     try:
         if n_jobs <= 1 or len(jobs) <= 1:
             return [_score_job(j) for j in jobs]
         with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context('fork')) as pool:
             return list(pool.map(_score_job, jobs))
     finally:
+        _restore_warm()
         _STATE.clear()
 
 
