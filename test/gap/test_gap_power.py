@@ -40,7 +40,7 @@ def test_below_power_limit_finds_nothing_and_plan_says_so(tmp_path: Path) -> Non
 def test_power_on_other_hands() -> None:
     """``plan --subjects``: on another hand (its own model-form error) strong slip explains
     most of the misfit and is detectable; slip near 'absent' explains less than the gate. The
-    levels go from near 'absent' (mu 0.53) to strong (mu 0.05)."""
+    levels go from near 'absent' (mu 0.60) to strong (mu 0.12)."""
     from phrii_sim_node.gap.experiment import subject_power
     from phrii_sim_node.gap.synth import protocol_named
     from phrii_sim_node.gap.workflow import SHARE
@@ -54,7 +54,17 @@ def test_power_on_other_hands() -> None:
     )
     slip = rep['effects']['interface_slip']
     weak, strong = slip['levels']
-    assert weak['mu'] > 0.5 > 0.06 > strong['mu']
+    assert weak['mu'] > 0.5 > 0.15 > strong['mu']
     assert strong['share'][0] > SHARE > weak['share'][0]
     assert strong['detectable_on'] == 1.0 and weak['detectable_on'] == 0.0
     assert slip['smallest_detectable'] == strong['mu'] and slip['direction'] == 'below'
+
+
+def test_strong_magnitudes_lie_inside_the_search_range() -> None:
+    """A magnitude beyond the fit's search range could never be named (the fit stops at
+    the bound), so ``plan`` never calls one detectable."""
+    from phrii_sim_node.gap import catalogue
+
+    for effect, mag in catalogue.MAGNITUDE.items():
+        lo, hi = catalogue.SEARCH[effect][mag.param]
+        assert lo < mag.strong < hi, effect
