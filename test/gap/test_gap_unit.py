@@ -259,3 +259,30 @@ def test_one_process_and_two_give_the_same_report(
         rep.pop('run_time_s')
         reps.append(json.dumps(rep, sort_keys=True).replace(str(tmp_path / j), 'OUT'))
     assert reps[0] == reps[1]
+
+
+def test_a_fit_that_never_solves_is_a_failed_fit(
+    tiny_bag: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A candidate whose model cannot be solved at any point of its fit (seen with series
+    compliance hidden at 2 kN/m on another hand) is a failed fit scored at the penalty,
+    not a crash; and a failed run never leaves another point's outputs behind."""
+    from phrii_sim_node.core.errors import SolverError
+    from phrii_sim_node.gap import fit as gfit
+
+    net = load_network(CONFIG)
+    sessions = cli.load_sessions(net, [str(tiny_bag[0])])
+    params = gfit.prior_params(net)
+    start = {p.name: p.nominal for p in params}
+    obj = gfit.Objective(net, sessions, params, ())
+    x = np.array([p.to_x(p.nominal) for p in params])
+    assert np.all(obj(x) != gfit.PENALTY) and len(obj.last_f) == 1
+
+    def fails(*args: Any, **kw: Any) -> Any:
+        raise SolverError('steady-state Newton did not converge (injected)')
+
+    monkeypatch.setattr(sessions[0].runner, 'run', fails)
+    assert np.all(obj(x) == gfit.PENALTY) and obj.last_f == []
+    f = gfit.fit(net, sessions, params, (), start, max_nfev=3)
+    assert f.failed and f.chi2 == pytest.approx(gfit.PENALTY**2 * f.n_res)
+    assert np.all(np.isnan(f.pred[0])) and f.cv_z.shape == f.z.shape

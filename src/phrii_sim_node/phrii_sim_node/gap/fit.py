@@ -199,6 +199,7 @@ class Objective:
             model = build_model(self.net, self.params, self.values(x), self.effects)
         except ConfigError:
             return penalty
+        self.last_f = []  # a failed run leaves no outputs behind (never another x's)
         zs = []
         fs = []
         for s in self.sessions:
@@ -248,8 +249,28 @@ def fit(
 def finish(obj: Objective, x: FloatArray, jac_x: FloatArray | None = None) -> Fit:
     """Residuals, Jacobian (forward differences unless given) and predictions at ``x``."""
     z = obj(x)
-    failed = bool(np.all(z == PENALTY))
     fs = obj.last_f
+    k = len(obj.params) + N_CAL * len(obj.sessions)
+    if not fs:
+        # the model cannot be solved at x (a fit none of whose points solved, or whose
+        # last point no longer solves from its warm start): a failed fit, scored at the
+        # penalty, without predictions
+        nan = [np.full((s.points.n, 3), np.nan) for s in obj.sessions]
+        return Fit(
+            obj.effects,
+            obj.params,
+            obj.values(x),
+            float(z @ z),
+            len(z),
+            k,
+            z,
+            np.zeros((len(z), k)),
+            x,
+            cv_z=z.copy(),
+            pred=nan,
+            calibration=[np.zeros(N_CAL) for _ in obj.sessions],
+            failed=True,
+        )
     cols: list[FloatArray] = []
     if jac_x is not None and jac_x.shape == (len(z), len(obj.params)):
         cols = list(jac_x.T)
@@ -275,7 +296,6 @@ def finish(obj: Objective, x: FloatArray, jac_x: FloatArray | None = None) -> Fi
         preds.append(pred)
         cals.append(beta)
     values = obj.values(x)
-    k = len(obj.params) + N_CAL * len(obj.sessions)
     out = Fit(
         obj.effects,
         obj.params,
@@ -288,7 +308,6 @@ def finish(obj: Objective, x: FloatArray, jac_x: FloatArray | None = None) -> Fi
         x,
         pred=preds,
         calibration=cals,
-        failed=failed,
     )
     out.cv_z = cv_residuals(out, obj.sessions)
     return out
