@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 from phrii_sim_node.cli import gap as cli
 
 from .conftest import synth_and_run
@@ -68,3 +69,24 @@ def test_strong_magnitudes_lie_inside_the_search_range() -> None:
     for effect, mag in catalogue.MAGNITUDE.items():
         lo, hi = catalogue.SEARCH[effect][mag.param]
         assert lo < mag.strong < hi, effect
+
+
+def test_strong_magnitudes_leave_the_plate_on_the_hand() -> None:
+    """The strongest level ``plan`` tries is a session a user could record: the shipped
+    plate stays on the hand over the 'short' protocol (a plate on its edge is no session:
+    synth refuses it, and a fit counts such a model as failed)."""
+    from phrii_sim_node.core.model import compile_model
+    from phrii_sim_node.gap import catalogue
+    from phrii_sim_node.gap.experiment import design_points
+    from phrii_sim_node.gap.runner import turned_over
+    from phrii_sim_node.gap.synth import protocol_named
+    from phrii_sim_node.io.config import default_model_config, load_network
+
+    net = load_network(default_model_config())
+    s = design_points(net, protocol_named('short'), np.array([0.002, 2e-4, 2e-4]), 100.0)
+    for effect, mag in catalogue.MAGNITUDE.items():
+        truth = catalogue.switched_on(net, effect, {**mag.fixed, mag.param: mag.strong})
+        assert turned_over(s.runner.run(compile_model(truth))) is None, effect
+    # and the check bites: a strap of 2 kN/m turns the plate over on this protocol
+    soft = catalogue.switched_on(net, 'strap_elasticity', {'stiffness_n_per_m': 2000.0})
+    assert turned_over(s.runner.run(compile_model(soft))) is not None

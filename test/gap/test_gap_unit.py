@@ -286,3 +286,38 @@ def test_a_fit_that_never_solves_is_a_failed_fit(
     f = gfit.fit(net, sessions, params, (), start, max_nfev=3)
     assert f.failed and f.chi2 == pytest.approx(gfit.PENALTY**2 * f.n_res)
     assert np.all(np.isnan(f.pred[0])) and f.cv_z.shape == f.z.shape
+
+
+def test_synth_refuses_a_truth_that_turns_the_plate_over(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A strap of 2 kN/m at 3 N and +0.5 N m turns the shipped plate 100 deg about one
+    site: no session a user could record, so synth says so and writes nothing."""
+    bag = tmp_path / 'bag'
+    args = ['synth', '--effect', 'strap_elasticity', '--param']
+    args += ['strap_elasticity.stiffness_n_per_m=2000', '--seed', '4', '--out', str(bag)]
+    args += ['--truth', str(tmp_path / 'T.yaml'), '--protocol', 'short', '--torque-rate', '200']
+    assert cli.main(args) == 1
+    err = capsys.readouterr().err
+    assert 'turns the attachment over' in err and 'pretension 3.0 N' in err, err
+    assert not bag.exists() and not (tmp_path / 'T.yaml').exists()
+
+
+def test_a_model_that_turns_the_plate_over_is_a_failed_run(tiny_bag: tuple[Path, Path]) -> None:
+    """The fit's objective treats a model whose plate turns over (here a 1.5 kN/m strap at
+    5 N and 0.5 N m) as a failed run: outside the model's domain, where the quasi-static
+    path has more than one branch (one run from two warm starts differed by 1.4 rad)."""
+    from phrii_sim_node.gap import fit as gfit
+    from phrii_sim_node.gap import workflow
+
+    net = load_network(CONFIG)
+    sessions = cli.load_sessions(net, [str(tiny_bag[0])])
+    params = workflow.params_for(net, ('strap_elasticity',))
+    obj = gfit.Objective(net, sessions, params, ('strap_elasticity',))
+    val = {p.name: p.nominal for p in params}
+    for k, bad in ((2.0e4, False), (1.5e3, True)):
+        val['strap_elasticity.stiffness_n_per_m'] = k
+        x = np.array([p.to_x(val[p.name]) for p in params])
+        assert bool(np.all(obj(x) == gfit.PENALTY)) is bad
+    model = gfit.build_model(net, params, val, ('strap_elasticity',))
+    assert runner.turned_over(sessions[0].runner.run(model)) is not None

@@ -113,13 +113,15 @@ class Magnitude:
 MAGNITUDE: dict[str, Magnitude] = {
     'tissue_strain_stiffening': Magnitude('ratio', 1.0, 8.0, True, {'onset_strain': 0.2}),
     'co_contraction_thickening': Magnitude('gain_m_per_nm', 0.0, 0.006, False, {}),
-    'series_compliance': Magnitude('stiffness_n_per_m', 1.0e5, 2.0e3, True, {}),
+    'series_compliance': Magnitude('stiffness_n_per_m', 1.0e5, 5.0e3, True, {}),
     'interface_slip': Magnitude('mu', 0.8, 0.12, True, {}),
     'viscoelastic_relaxation': Magnitude('stiffness_ratio', 0.0, 3.0, False, {'tau_s': 0.5}),
-    'strap_elasticity': Magnitude('stiffness_n_per_m', 2.0e4, 2.0e3, True, {}),
+    'strap_elasticity': Magnitude('stiffness_n_per_m', 2.0e4, 3.0e3, True, {}),
 }
 # 'strong' lies inside the fit's search range (SEARCH): a magnitude beyond it could never be
-# named (the fit would stop at the bound, and a parameter on its bound is never named)
+# named (the fit would stop at the bound, and a parameter on its bound is never named); and
+# it leaves the shipped plate on the hand on 'short' (a softer series compliance than about
+# 4 kN/m, or strap than about 2.5 kN/m, turns it over at 3 N and +0.5 N m: runner.turned_over)
 
 
 def names() -> tuple[str, ...]:

@@ -28,7 +28,7 @@ from . import catalogue
 from . import discrepancy as disc
 from .data import Relative, make_points
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
-from .runner import Runner
+from .runner import Runner, turned_over
 from .truth.subject import draw_subject, subject_network
 from .workflow import BIC_MARGIN, SHARE, Result, fit_variant
 
@@ -173,11 +173,18 @@ def power_report(
         k = len(catalogue.param_names(e))
         need = BIC_MARGIN + k * math.log(n_res)
 
-        def chi2_at(fr: float, e: str = e, mag: catalogue.Magnitude = mag) -> float:
+        over: set[float] = set()  # levels at which the truth turns the attachment over
+
+        def chi2_at(
+            fr: float, e: str = e, mag: catalogue.Magnitude = mag, over: set[float] = over
+        ) -> float:
             truth = catalogue.switched_on(net, e, {**mag.fixed, mag.param: _magnitude(mag, fr)})
             try:
                 y = s.runner.run(compile_model(truth))
             except SolverError:
+                return math.nan
+            if turned_over(y) is not None:
+                over.add(fr)
                 return math.nan
             f = fit(net, [Session(replace(s.points, y=y), s.runner)], pri, (), start, 6)
             return f.chi2
@@ -201,7 +208,10 @@ def power_report(
             'parameter': mag.param,
             'fixed': mag.fixed,
             'needed_chi2': need,
-            'levels': [{mag.param: _magnitude(mag, fr), 'chi2': tried[fr]} for fr in sorted(tried)],
+            'levels': [
+                {mag.param: _magnitude(mag, fr), 'chi2': tried[fr], 'turned_over': fr in over}
+                for fr in sorted(tried)
+            ],
             'smallest_detectable': detect,
             'largest_undetectable': undetectable,
             'direction': 'above' if mag.strong > mag.off else 'below',
@@ -246,17 +256,22 @@ def subject_power(
         rows: list[dict[str, Any]] = []
         for fr in np.linspace(1.0 if levels == 1 else 0.15, 1.0, levels):
             value = _magnitude(mag, float(fr))
-            shares, evid = [], []
+            shares, evid, over = [], [], []
             for hand in hands:
                 truth = catalogue.switched_on(hand, e, {**mag.fixed, mag.param: value})
                 try:
                     y = s.runner.run(compile_model(truth))
+                    over.append(turned_over(y) is not None)
+                    if over[-1]:  # no session: the attachment came off this hand
+                        raise SolverError('turned over')
                     sess = [Session(replace(s.points, y=y), s.runner)]
                     base = fit_variant(net, sess, (), {}, None, 40, tight=True)
                     f = fit_variant(net, sess, (e,), base.values, e, 12)
                 except SolverError:
                     shares.append(math.nan)
                     evid.append(math.nan)
+                    if len(over) < len(shares):
+                        over.append(False)
                     continue
                 # a fit that ends worse than the baseline is scored at 'off', as the workflow
                 # does (workflow.at_least_off); the noisy chi-squares would be these plus
@@ -273,6 +288,7 @@ def subject_power(
                     'share': shares,
                     'tempered_evidence': evid,
                     'detectable_on': float(np.mean(ok)),
+                    'turned_over_on': float(np.mean(over)),
                 }
             )
         hit = next((r for r in rows if r['detectable_on'] >= SUBJECT_QUANTILE), None)
@@ -317,7 +333,14 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
             d = r['smallest_detectable']
             cmp = '>=' if r['direction'] == 'above' else '<='
             med = ', '.join(
-                f'{lv[r["parameter"]]:.4g}: {np.nanmedian(lv["share"]):.2f}' for lv in r['levels']
+                f'{lv[r["parameter"]]:.4g}: '
+                + (f'{np.nanmedian(lv["share"]):.2f}' if np.any(np.isfinite(lv['share'])) else '-')
+                + (
+                    f' (turns over on {lv["turned_over_on"]:.0%})'
+                    if lv.get('turned_over_on')
+                    else ''
+                )
+                for lv in r['levels']
             )
             lines.append(
                 f'  {e}: detectable when {r["parameter"]} {cmp} {d:.4g} (median share {med})'

@@ -26,7 +26,7 @@ from ..core.model import Model, compile_model
 from ..core.network import Network
 from . import catalogue
 from .data import Points
-from .runner import Runner
+from .runner import Runner, turned_over
 
 FloatArray = NDArray[np.float64]
 
@@ -207,6 +207,10 @@ class Objective:
             try:
                 f = s.runner.run(model, x, self.fallbacks)
             except SolverError:
+                return penalty
+            if turned_over(f) is not None:
+                # outside the model's domain (no session shows a plate on its edge), where
+                # the quasi-static path also has more than one branch
                 return penalty
             fs.append(f)
             zs.append(calibrate(s.points, f)[0].reshape(-1))

@@ -18,6 +18,7 @@ results are bit-equal to :func:`solve_sequence` (tested), about 5x faster on a s
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -44,10 +45,22 @@ FloatArray = NDArray[np.float64]
 
 #: output channels compared with motion capture: attachment 0 relative to its bone
 CHANNELS = ('rotation_rad', 'x_m', 'y_m')
+#: rotation of the attachment beyond which it no longer lies on the hand [rad]: the lumped
+#: contact (point sites, normals fixed in the bone frame) describes a plate resting on the
+#: tissue, not one standing on its edge. A soft strap or series compliance on the shipped
+#: network at 3 N and +0.5 N m turns the plate 88-100 deg, pivoting on one site.
+TURN_LIMIT_RAD = math.pi / 4.0
 #: largest change of any fitted (transformed) parameter across which a run is warm-started
 WARM_RADIUS = 0.05
 #: length of the quasi-static sub-steps of a continuation [s] (relaxation barely moves)
 SUBSTEP_S = 1e-6
+
+
+def turned_over(out: FloatArray) -> int | None:
+    """Row of the first output (:data:`CHANNELS`) whose attachment rotation exceeds
+    :data:`TURN_LIMIT_RAD`, or None."""
+    beyond = np.flatnonzero(np.abs(out[:, 0]) > TURN_LIMIT_RAD)
+    return int(beyond[0]) if len(beyond) else None
 
 
 def carried_history(eq: Equilibrium) -> History:

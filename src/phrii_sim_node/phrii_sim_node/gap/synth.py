@@ -26,7 +26,7 @@ from ..io import session as ses
 from ..io.yamlio import dump_yaml, load_yaml, write_text_atomic
 from . import catalogue
 from .errors import GapConfigError
-from .runner import outputs_of, solve_sequence
+from .runner import TURN_LIMIT_RAD, outputs_of, solve_sequence, turned_over
 from .truth.winkler import WinklerTruth
 
 FloatArray = NDArray[np.float64]
@@ -231,6 +231,19 @@ def synthesize(
         pre = sched.tension[np.clip(k, 0, len(sched.t_tension) - 1), 0]
         y = truth_w.run(t_true, tq, pre)
         ref = truth_w.ref[0]
+    over = turned_over(y)
+    if over is not None:
+        tq_o = float(np.interp(t_true[over], sched.t_torque, sched.torque))
+        kt = max(int(np.searchsorted(sched.t_tension, t_true[over], side='right')) - 1, 0)
+        hidden = ', '.join(f'{e} {ps}' for e, ps in effects.items()) or 'nothing hidden'
+        msg = (
+            f'the truth turns the attachment over ({math.degrees(y[over, 0]):.0f} deg at '
+            f't = {t_true[over]:.2f} s, torque {tq_o:.2f} N m, pretension '
+            f'{sched.tension[kt, 0]:.1f} N; beyond '
+            f'{math.degrees(TURN_LIMIT_RAD):.0f} deg the plate no longer lies on the hand): '
+            f'{hidden} is too strong for this protocol'
+        )
+        raise GapConfigError(msg)
     m = len(t_true)
     # plus an unknown marker-frame offset
     cal_p = rng.uniform(-0.004, 0.004, 2)
