@@ -256,22 +256,27 @@ def subject_power(
         rows: list[dict[str, Any]] = []
         for fr in np.linspace(1.0 if levels == 1 else 0.15, 1.0, levels):
             value = _magnitude(mag, float(fr))
-            shares, evid, over = [], [], []
+            shares: list[float] = []
+            evid: list[float] = []
+            over: list[bool] = []
             for hand in hands:
                 truth = catalogue.switched_on(hand, e, {**mag.fixed, mag.param: value})
                 try:
                     y = s.runner.run(compile_model(truth))
+                    # a plate turned over is no session: the attachment came off this hand
                     over.append(turned_over(y) is not None)
-                    if over[-1]:  # no session: the attachment came off this hand
-                        raise SolverError('turned over')
                     sess = [Session(replace(s.points, y=y), s.runner)]
-                    base = fit_variant(net, sess, (), {}, None, 40, tight=True)
-                    f = fit_variant(net, sess, (e,), base.values, e, 12)
+                    base: Fit | None = None
+                    f: Fit | None = None
+                    if not over[-1]:
+                        base = fit_variant(net, sess, (), {}, None, 40, tight=True)
+                        f = fit_variant(net, sess, (e,), base.values, e, 12)
                 except SolverError:
+                    base = f = None
+                    over += [False] * (len(shares) + 1 - len(over))
+                if base is None or f is None:
                     shares.append(math.nan)
                     evid.append(math.nan)
-                    if len(over) < len(shares):
-                        over.append(False)
                     continue
                 # a fit that ends worse than the baseline is scored at 'off', as the workflow
                 # does (workflow.at_least_off); the noisy chi-squares would be these plus

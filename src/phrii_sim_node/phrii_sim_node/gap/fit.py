@@ -195,11 +195,11 @@ class Objective:
 
     def __call__(self, x: FloatArray) -> FloatArray:
         penalty = np.full(sum(3 * ss.points.n for ss in self.sessions), PENALTY)
+        self.last_f = []  # a failed run leaves no outputs behind (never another x's)
         try:  # the core's series() rejects coinciding kinks at some parameter values
             model = build_model(self.net, self.params, self.values(x), self.effects)
         except ConfigError:
             return penalty
-        self.last_f = []  # a failed run leaves no outputs behind (never another x's)
         zs = []
         fs = []
         for s in self.sessions:
