@@ -134,7 +134,13 @@ def rescore(paths: list[str]) -> int:
     """Round 1 of each kept suite row judged again by the current rule."""
     import numpy as np
     from phrii_sim_node.gap.fit import Fit
-    from phrii_sim_node.gap.workflow import AMBIGUITY_BIC, BIC_MARGIN, Candidate, apply_gates
+    from phrii_sim_node.gap.workflow import (
+        AMBIGUITY_BIC,
+        BIC_MARGIN,
+        Candidate,
+        apply_gates,
+        rival_explanations,
+    )
 
     rows = [r for p in paths for r in json.loads(Path(p).read_text())]
     counts: dict[str, int] = {}
@@ -162,11 +168,14 @@ def rescore(paths: list[str]) -> int:
         apply_gates(cands)
         good = [c for c in cands if c.qualifies]
         name = good[0].effect if good else None
-        amb = bool(good) and any(
-            c is not good[0]
-            and c.evidence > BIC_MARGIN
-            and good[0].evidence - c.evidence < AMBIGUITY_BIC
-            for c in cands
+        amb = bool(rival_explanations(cands)) or (
+            bool(good)
+            and any(
+                c is not good[0]
+                and c.evidence > BIC_MARGIN
+                and good[0].evidence - c.evidence < AMBIGUITY_BIC
+                for c in cands
+            )
         )
         hidden = r['hidden']
         verdict = (

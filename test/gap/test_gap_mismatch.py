@@ -218,6 +218,23 @@ def test_rule_under_model_form_error() -> None:
     assert at_noise[0].qualifies and at_noise[1].qualifies  # the ambiguity rule decides
 
 
+def test_two_explanations_short_only_of_the_lead_are_rivals() -> None:
+    """Two candidates that each explain the misfit and pass every gate but the lead are
+    rival explanations (ambiguous), not a model-form error; one alone, or a runner-up that
+    also fails another gate, is not."""
+    from phrii_sim_node.gap.workflow import LEAD, apply_gates, rival_explanations
+
+    both = [_cand('a', 1000.0, 0.9, 1.0), _cand('b', 1.1 * 1000.0 / LEAD, 0.85, 1.0)]
+    apply_gates(both)
+    assert rival_explanations(both) == ['a', 'b']
+    weak = [_cand('a', 1000.0, 0.9, 1.0), _cand('b', 1.1 * 1000.0 / LEAD, 0.5, 1.0)]
+    apply_gates(weak)
+    assert not weak[0].qualifies and rival_explanations(weak) == []
+    clear = [_cand('a', 1000.0, 0.9, 1.0), _cand('b', 0.9 * 1000.0 / LEAD, 0.85, 1.0)]
+    apply_gates(clear)
+    assert clear[0].qualifies and rival_explanations(clear) == []
+
+
 def test_partial_share_and_rivals() -> None:
     """A partial explanation is named when it removes most of what model + discrepancy
     leave and predicts held-out blocks beyond it strongly (relaxation on subject 554:

@@ -101,6 +101,13 @@ class Candidate:
     at_bound: list[str] = field(default_factory=list)
     open_profile: list[str] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)  # why it is not named
+    short_of_lead: bool = False  # among its reasons: it does not lead the others (LEAD)
+
+    @property
+    def only_short_of_lead(self) -> bool:
+        """Passes every gate but the lead: it explains the misfit as well as a named
+        effect would, but so does another."""
+        return self.short_of_lead and len(self.reasons) == 1
 
     @property
     def absorbs(self) -> bool:
@@ -597,10 +604,23 @@ def apply_gates(cands: list[Candidate]) -> None:
             ]
             runner = max(others, default=0.0)
             if c.evidence < LEAD * max(runner, BIC_MARGIN):
+                c.short_of_lead = True
                 c.reasons.append(
                     f'tempered evidence {c.evidence:.0f} < {LEAD:g} x the next ({runner:.0f})'
                 )
         c.qualifies = not c.reasons
+
+
+def rival_explanations(cands: list[Candidate]) -> list[str]:
+    """The effects that each explain the misfit and pass every gate but the lead, when no
+    candidate qualifies and two or more do so: rival explanations (outcome 'ambiguous',
+    with the deciding experiment), not a model-form error. Not seen on the five suites of
+    110 sessions (re-scored offline); a 2 kN/m strap on another hand gave strap 16765
+    against series compliance 14430, each short only of the lead."""
+    if any(c.qualifies for c in cands):
+        return []
+    close = [c.effect for c in cands if c.only_short_of_lead]
+    return close if len(close) >= 2 else []
 
 
 def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
@@ -683,6 +703,18 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
         rnd = Round(current, cands, None)
         rounds.append(rnd)
         good = [c for c in cands if c.qualifies]
+        close = rival_explanations(cands)
+        if close:
+            rnd.ambiguous = close
+            ambiguous = rnd.ambiguous
+            if opts.pick not in rnd.ambiguous:
+                rnd.note = (
+                    'ambiguous: ' + ', '.join(rnd.ambiguous) + ' each explain the misfit and '
+                    f'pass every gate, but none leads the others by {LEAD:g}x'
+                )
+                break
+            good = [c for c in cands if c.effect == opts.pick]
+            picked = True
         if opts.pick is not None and not good and not rounds[:-1]:
             good = [c for c in cands if c.effect == opts.pick and not c.fit.failed]
             picked = bool(good)
@@ -707,7 +739,8 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
             and disc.block_gain_se(c.fit.cv_z, best.fit.cv_z, blocks) < CV_SE
         ]
         if picked:
-            rnd.note = f'no candidate qualifies; {opts.pick} picked by the user'
+            why = 'ambiguous' if rnd.ambiguous else 'no candidate qualifies'
+            rnd.note = f'{why}; {opts.pick} picked by the user'
         elif rivals:
             rnd.ambiguous = [best.effect, *(c.effect for c in rivals)]
             ambiguous = rnd.ambiguous
