@@ -90,3 +90,25 @@ def test_strong_magnitudes_leave_the_plate_on_the_hand() -> None:
     # and the check bites: a strap of 2 kN/m turns the plate over on this protocol
     soft = catalogue.switched_on(net, 'strap_elasticity', {'stiffness_n_per_m': 2000.0})
     assert turned_over(s.runner.run(compile_model(soft))) is not None
+
+
+def test_power_on_other_hands_of_another_physics() -> None:
+    """``plan --subjects --engine winkler``: the other hands are Winkler-foundation truths
+    (their own contact law), so the share strong slip explains differs from the core
+    hand's (same hand, same level) and is still computed from a real fit."""
+    from phrii_sim_node.gap.experiment import subject_power
+    from phrii_sim_node.gap.synth import protocol_named
+    from phrii_sim_node.io.config import default_model_config, load_network
+    from phrii_sim_node.io.yamlio import load_yaml
+
+    config = default_model_config()
+    net, doc = load_network(config), load_yaml(config.read_text())
+    args = (net, doc, protocol_named('tiny'), 0.002, 0.0002, 100.0, 1, 1, ['interface_slip'])
+    core = subject_power(*args, seed=3)
+    wink = subject_power(*args, seed=3, engine='winkler')
+    assert wink['engine'] == 'winkler' and core['engine'] == 'core'
+    (c,) = core['effects']['interface_slip']['levels']
+    (w,) = wink['effects']['interface_slip']['levels']
+    assert c['mu'] == w['mu'] == 0.12
+    assert 0.0 < w['share'][0] <= 1.0 and np.isfinite(w['tempered_evidence'][0])
+    assert abs(w['share'][0] - c['share'][0]) > 1e-3

@@ -219,6 +219,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             args.subjects,
             args.subject_levels,
             effects=args.effect,
+            engine=args.engine,
         )
     text = write_power(rep, Path(args.out) if args.out else None)
     print(text, end='')
@@ -300,6 +301,13 @@ def parser() -> argparse.ArgumentParser:
         choices=range(1, 21),
         metavar='1..20',
         help='magnitudes tried on the other hands, from near absent to strong (default 5)',
+    )
+    p.add_argument(
+        '--engine',
+        choices=('core', 'winkler'),
+        default='core',
+        help="the other hands' physics with --subjects: the core, or plates on a Winkler "
+        'foundation (as synth --engine)',
     )
     p.add_argument('--out', help='directory for power.json and power.md')
     p.set_defaults(func=cmd_plan)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.errors import SolverError
 from ..core.model import compile_model
@@ -26,11 +27,14 @@ from ..io import session as ses
 from ..io.yamlio import dump_yaml, write_text_atomic
 from . import catalogue
 from . import discrepancy as disc
-from .data import Relative, make_points
+from .data import Relative, make_points, model_times
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
 from .runner import Runner, turned_over
-from .truth.subject import draw_subject, subject_network
+from .truth.subject import draw_subject, subject_doc, subject_network
+from .truth.winkler import WinklerTruth
 from .workflow import BIC_MARGIN, SHARE, Result, fit_variant
+
+FloatArray = NDArray[np.float64]
 
 #: bisection steps refining the smallest detectable magnitude between two levels
 BISECT = 4
@@ -235,11 +239,14 @@ def subject_power(
     levels: int = 5,
     effects: Sequence[str] = (),
     seed: int = 0,
+    engine: str = 'core',
 ) -> dict[str, Any]:
     """Power on other subjects: per effect and magnitude, on ``subjects`` hands drawn as
     ``synth --subject`` draws them (:mod:`.truth.subject`, ``doc`` the analysis network's
-    document), the share of the baseline's misfit that the effect's own fit removes,
-    noise-free (the subject's own mismatch stays in the misfit, as on a real hand), and
+    document; with ``engine`` 'winkler' each hand's physics is
+    :class:`.truth.winkler.WinklerTruth`, as ``synth --engine winkler``), the share of
+    the baseline's misfit that the effect's own fit removes, noise-free (the subject's
+    own mismatch stays in the misfit, as on a real hand), and
     the tempered evidence a session at this noise would give. A magnitude is detectable
     on other subjects when the share reaches :data:`workflow.SHARE` and the evidence
     :data:`BIC_MARGIN` on at least :data:`SUBJECT_QUANTILE` of them: a workflow that names
@@ -247,10 +254,13 @@ def subject_power(
     a hand, whatever the noise."""
     s = design_points(net, protocol, np.array([noise_rot, noise_pos, noise_pos]), rate)
     hands = []
+    docs = []
     for k in range(subjects):
         subj = draw_subject(np.random.default_rng(seed + k))
         hands.append(subject_network(doc, subj))
-    out: dict[str, Any] = {'subjects': subjects, 'seed': seed, 'effects': {}}
+        docs.append(subject_doc(doc, subj))
+    truth_at = _winkler_points(s, protocol) if engine == 'winkler' else None
+    out: dict[str, Any] = {'subjects': subjects, 'seed': seed, 'engine': engine, 'effects': {}}
     for e in effects or catalogue.names():
         mag = catalogue.MAGNITUDE[e]
         rows: list[dict[str, Any]] = []
@@ -259,10 +269,13 @@ def subject_power(
             shares: list[float] = []
             evid: list[float] = []
             over: list[bool] = []
-            for hand in hands:
-                truth = catalogue.switched_on(hand, e, {**mag.fixed, mag.param: value})
+            for hand, hand_doc in zip(hands, docs, strict=True):
+                params = {**mag.fixed, mag.param: value}
                 try:
-                    y = s.runner.run(compile_model(truth))
+                    if truth_at is None:
+                        y = s.runner.run(compile_model(catalogue.switched_on(hand, e, params)))
+                    else:
+                        y = truth_at(WinklerTruth(hand_doc, {e: params}, {}))
                     # a plate turned over is no session: the attachment came off this hand
                     over.append(turned_over(y) is not None)
                     sess = [Session(replace(s.points, y=y), s.runner)]
@@ -307,6 +320,21 @@ def subject_power(
     return out
 
 
+def _winkler_points(s: Session, protocol: ses.Protocol) -> Any:
+    """A function: a Winkler truth's outputs at the design points of ``s`` (solved at the
+    times the core's runner steps through, in order, as synth runs it)."""
+    sched = ses.schedule(protocol)
+    t, mask = model_times(s.points, relaxation=True)
+    tq = np.interp(t, sched.t_torque, sched.torque)
+    k = np.searchsorted(sched.t_tension, t, side='right') - 1
+    pre = sched.tension[np.clip(k, 0, len(sched.t_tension) - 1), 0]
+
+    def run(truth: WinklerTruth) -> FloatArray:
+        return np.asarray(truth.run(t, tq, pre)[mask])
+
+    return run
+
+
 def _magnitude(mag: catalogue.Magnitude, fr: float) -> float:
     """The magnitude a fraction ``fr`` of the way from 'absent' to 'strong'."""
     if mag.log:
@@ -331,7 +359,9 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
     other = rep.get('other_subjects')
     if other is not None:
         lines.append(
-            f'On other hands ({other["subjects"]} drawn as synth --subject draws them; the '
+            f'On other hands ({other["subjects"]} drawn as synth --subject draws them'
+            + (', on Winkler foundations' if other.get('engine') == 'winkler' else '')
+            + '; the '
             f'effect must explain >= 80% of the misfit on {SUBJECT_QUANTILE:.0%} of them):'
         )
         for e, r in other['effects'].items():
