@@ -220,6 +220,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             args.subject_levels,
             effects=args.effect,
             engine=args.engine,
+            rivals=args.rivals,
         )
     text = write_power(rep, Path(args.out) if args.out else None)
     print(text, end='')
@@ -308,6 +309,12 @@ def parser() -> argparse.ArgumentParser:
         default='core',
         help="the other hands' physics with --subjects: the core, or plates on a Winkler "
         'foundation (as synth --engine)',
+    )
+    p.add_argument(
+        '--rivals',
+        action='store_true',
+        help='with --subjects: fit every other effect too; a hand where a rival explains '
+        'as much does not count (the effect would be confused with it)',
     )
     p.add_argument('--out', help='directory for power.json and power.md')
     p.set_defaults(func=cmd_plan)

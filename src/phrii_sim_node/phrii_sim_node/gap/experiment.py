@@ -240,6 +240,7 @@ def subject_power(
     effects: Sequence[str] = (),
     seed: int = 0,
     engine: str = 'core',
+    rivals: bool = False,
 ) -> dict[str, Any]:
     """Power on other subjects: per effect and magnitude, on ``subjects`` hands drawn as
     ``synth --subject`` draws them (:mod:`.truth.subject`, ``doc`` the analysis network's
@@ -251,7 +252,13 @@ def subject_power(
     on other subjects when the share reaches :data:`workflow.SHARE` and the evidence
     :data:`BIC_MARGIN` on at least :data:`SUBJECT_QUANTILE` of them: a workflow that names
     an effect only when it explains most of the misfit cannot name a smaller one on such
-    a hand, whatever the noise."""
+    a hand, whatever the noise.
+
+    With ``rivals`` every other catalogue effect is fitted to the same hand as well
+    (Box-Hill's question: not only is it seen, but is it told apart): a hand on which a
+    rival explains at least as much and would itself pass the share gate is a hand where
+    the effect would be confused with it, and it does not count as detectable there
+    (``confused_with``, per hand, the rival or None)."""
     s = design_points(net, protocol, np.array([noise_rot, noise_pos, noise_pos]), rate)
     hands = []
     docs = []
@@ -269,6 +276,7 @@ def subject_power(
             shares: list[float] = []
             evid: list[float] = []
             over: list[bool] = []
+            confused: list[str | None] = []
             for hand, hand_doc in zip(hands, docs, strict=True):
                 params = {**mag.fixed, mag.param: value}
                 try:
@@ -290,6 +298,7 @@ def subject_power(
                 if base is None or f is None:
                     shares.append(math.nan)
                     evid.append(math.nan)
+                    confused.append(None)
                     continue
                 # a fit that ends worse than the baseline is scored at 'off', as the workflow
                 # does (workflow.at_least_off); the noisy chi-squares would be these plus
@@ -299,7 +308,11 @@ def subject_power(
                 phi = disc.dispersion(base.chi2 - drop + dof, base.n_res, base.k)
                 shares.append(float(drop / max(base.chi2, 1e-12)))
                 evid.append(float(drop / phi - (f.k - base.k) * math.log(f.n_res)))
-            ok = [sh >= SHARE and ev > BIC_MARGIN for sh, ev in zip(shares, evid, strict=True)]
+                confused.append(_confused_with(net, sess, base, e, shares[-1]) if rivals else None)
+            ok = [
+                sh >= SHARE and ev > BIC_MARGIN and cw is None
+                for sh, ev, cw in zip(shares, evid, confused, strict=True)
+            ]
             rows.append(
                 {
                     mag.param: value,
@@ -307,6 +320,7 @@ def subject_power(
                     'tempered_evidence': evid,
                     'detectable_on': float(np.mean(ok)),
                     'turned_over_on': float(np.mean(over)),
+                    **({'confused_with': confused} if rivals else {}),
                 }
             )
         hit = next((r for r in rows if r['detectable_on'] >= SUBJECT_QUANTILE), None)
@@ -318,6 +332,25 @@ def subject_power(
             'direction': 'above' if mag.strong > mag.off else 'below',
         }
     return out
+
+
+def _confused_with(
+    net: Network, sess: list[Session], base: Fit, effect: str, own: float
+) -> str | None:
+    """The rival effect whose own fit removes at least ``own`` (the hidden effect's share)
+    of the baseline's misfit and at least :data:`workflow.SHARE`, or None."""
+    best, best_share = None, max(own, SHARE)
+    for r in catalogue.names():
+        if r == effect:
+            continue
+        try:
+            f = fit_variant(net, sess, (r,), base.values, r, 12)
+        except SolverError:
+            continue
+        share = max(base.chi2 - f.chi2, 0.0) / max(base.chi2, 1e-12)
+        if share >= best_share:
+            best, best_share = r, share
+    return best
 
 
 def _winkler_points(s: Session, protocol: ses.Protocol) -> Any:
@@ -373,6 +406,13 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
                 + (
                     f' (turns over on {lv["turned_over_on"]:.0%})'
                     if lv.get('turned_over_on')
+                    else ''
+                )
+                + (
+                    ' (confused with '
+                    + ', '.join(sorted({c for c in lv['confused_with'] if c}))
+                    + f' on {sum(1 for c in lv["confused_with"] if c)})'
+                    if any(lv.get('confused_with') or [])
                     else ''
                 )
                 for lv in r['levels']
