@@ -112,3 +112,23 @@ def test_power_on_other_hands_of_another_physics() -> None:
     assert c['mu'] == w['mu'] == 0.12
     assert 0.0 < w['share'][0] <= 1.0 and np.isfinite(w['tempered_evidence'][0])
     assert abs(w['share'][0] - c['share'][0]) > 1e-3
+
+
+def test_rivals_tell_a_detected_effect_from_a_confused_one() -> None:
+    """``plan --subjects --rivals``: on hand 0, series compliance at 5 kN/m explains 88% of
+    the misfit (detectable by itself), but strap elasticity explains as much, so with the
+    rivals fitted the hand no longer counts."""
+    from phrii_sim_node.gap.experiment import subject_power
+    from phrii_sim_node.gap.synth import protocol_named
+    from phrii_sim_node.io.config import default_model_config, load_network
+    from phrii_sim_node.io.yamlio import load_yaml
+
+    config = default_model_config()
+    net, doc = load_network(config), load_yaml(config.read_text())
+    args = (net, doc, protocol_named('short'), 0.002, 0.0002, 120.0, 1, 1, ['series_compliance'])
+    alone = subject_power(*args, seed=0)['effects']['series_compliance']['levels'][0]
+    told = subject_power(*args, seed=0, rivals=True)['effects']['series_compliance']['levels'][0]
+    assert alone['stiffness_n_per_m'] == 5000.0 and alone['detectable_on'] == 1.0
+    assert 'confused_with' not in alone
+    assert told['confused_with'] == ['strap_elasticity'] and told['detectable_on'] == 0.0
+    assert told['share'] == alone['share']
