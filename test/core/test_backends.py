@@ -182,6 +182,60 @@ def test_kernel_history_and_outputs_equal_reference(k: int) -> None:
 
 
 @needs_kernel
+def test_kernel_history_and_outputs_equal_reference_3d() -> None:
+    """kernel.finish in 3D (slip return-mapped per tangential component, the best-fit
+    rotation by Horn's quaternion) against the reference's update and Kabsch SVD, along a
+    sequence of the 3D plate through lift-off and gross slip, turned about an oblique axis."""
+    from phrii_sim_node.core.estimator import Estimator
+    from phrii_sim_node.core.model import ContactState
+
+    m, r = _pair(7)
+    assert m.dim == 3 and m.input_names == ('torque', 'push', 'shear', 'pretension:st')
+    fast, slow = Estimator(m), Estimator(r)
+    states: set[int] = set()
+    seq = [(0, 0, 0), (0.05, 1, 0), (0.15, 1, 0.5), (0.15, 1, 2), (-0.15, 2, -2), (-0.3, 0.5, 0)]
+    for i, (t, p, s) in enumerate([*seq, (0.0, 0.5, 1.5), (0.0, 0.0, 0.0)]):
+        u = np.array([t, p, s, 3.0])
+        a, b = fast.step(0.1 * i, u), slow.step(0.1 * i, u)
+        assert a.equilibrium.finished is not None and b.equilibrium.finished is None
+        np.testing.assert_allclose(
+            a.equilibrium.history.slip, b.equilibrium.history.slip, atol=1e-11, rtol=0
+        )
+        np.testing.assert_allclose(
+            a.equilibrium.history.relax, b.equilibrium.history.relax, atol=1e-11, rtol=0
+        )
+        ea, eb = a.estimate, b.estimate
+        np.testing.assert_array_equal(ea.state, eb.state)
+        states |= set(ea.state.tolist())
+        for name, atol in (
+            ('translation', 1e-11),
+            ('rotation', 1e-9),
+            ('pressure', 1e-3),
+            ('strap_tension', 1e-8),
+        ):
+            np.testing.assert_allclose(
+                getattr(ea, name), getattr(eb, name), atol=atol, rtol=0, err_msg=name
+            )
+    assert {int(ContactState.LIFTED_OFF), int(ContactState.SLIPPING)} <= states
+    assert float(np.abs(ea.rotation).max()) > 0.05  # turned about all three axes on the way
+    # a 2D-sized bone buffer (R 2 x 2 and origin per bone) is refused, never read past
+    prep = prepare(m, np.array([0.1, 1.0, 0.5, 3.0]))
+    h = History.zero(m)
+    got = kernel._solve(
+        m, prep, m.q_ref, np.zeros(len(m.con_len)), h.slip, h.relax, np.zeros(m.n_sites),
+        None, 1e-10, 60, solvers.MAX_STEP_M,
+    )  # fmt: skip
+    (q, *_), inp, tail = got
+    lay = kernel.layout(m, solvers.MAX_STEP_M)
+    aints, astat = kernel._attachment_layout(m)
+    bone = kernel._bone_row(prep)
+    out = np.empty(kernel.finish_len(m))
+    compiled_module().finish(lay.ints, lay.stat, inp, tail, q, aints, astat, bone, out)
+    with pytest.raises(ValueError, match='bone'):
+        compiled_module().finish(lay.ints, lay.stat, inp, tail, q, aints, astat, bone[:6], out)
+
+
+@needs_kernel
 def test_kernel_finish_refuses_a_bad_layout() -> None:
     """A layout that does not fit the network is refused with ValueError, never read past."""
     m = _models()[0]

@@ -1,5 +1,5 @@
 /*
- * Compiled Newton kernel for the 2D PHRII network: the same equations as
+ * Compiled Newton kernel for the 2D and 3D PHRII network: the same equations as
  * model.evaluate and solvers._newton (forces, stiffness and damping
  * matrices, rigid links as distance constraints with Lagrange multipliers, trust
  * region and backtracking), in C so one warm-started solve costs microseconds
@@ -766,7 +766,7 @@ static int check_attachments(const Net *z, const Buf *ab, long *nbones, long *nr
         for (long i = 0; i < ai[pos + 1]; i++)
             if (ai[pos + 2 + i] < 0 || ai[pos + 2 + i] >= z->n) bad = 1;
         if (ai[pos] + 1 > *nbones) *nbones = (long)ai[pos] + 1;
-        *nref += 2 + 2 * ai[pos + 1];
+        *nref += z->d + z->d * ai[pos + 1];
         pos += 2 + ai[pos + 1];
     }
     if (bad || pos + z->S > len) {
@@ -776,10 +776,165 @@ static int check_attachments(const Net *z, const Buf *ab, long *nbones, long *nr
     return 0;
 }
 
-/* Doubles finish writes: slip, relax, state, pressure (U each), trans (2A), rot (A),
- * strap tensions. */
+/* Doubles finish writes: slip (U (d - 1)), relax, state, pressure (U each), trans (d A),
+ * rot (A in 2D, 3A in 3D), strap tensions. */
 static long finish_len(const Net *z, const long long *ai) {
-    return 4 * z->U + 3 * (long)ai[0] + (long)ai[1];
+    const long A = (long)ai[0];
+    return (z->d + 2) * z->U + (z->d == 2 ? 3 * A : 6 * A) + (long)ai[1];
+}
+
+/* Doubles per bone in finish's bone buffer: R (d x d, row-major), then the origin (d). */
+static long bone_len(const Net *z) { return z->d * z->d + z->d; }
+
+/* The unit eigenvector of the largest eigenvalue of the symmetric 4x4 M (cyclic Jacobi;
+ * M is overwritten). */
+static void sym4_top(double M[4][4], double v[4]) {
+    double V[4][4] = {{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}, {0, 0, 0, 1}};
+    for (int sweep = 0; sweep < 50; sweep++) {
+        double off = 0.0, diag = 0.0;
+        for (int p = 0; p < 4; p++) {
+            diag += M[p][p] * M[p][p];
+            for (int r = p + 1; r < 4; r++) off += M[p][r] * M[p][r];
+        }
+        if (off <= 1e-32 * diag || off == 0.0) break;
+        for (int p = 0; p < 4; p++)
+            for (int r = p + 1; r < 4; r++) {
+                if (M[p][r] == 0.0) continue;
+                double th = (M[r][r] - M[p][p]) / (2.0 * M[p][r]);
+                double t = copysign(1.0, th) / (fabs(th) + sqrt(th * th + 1.0));
+                double c = 1.0 / sqrt(t * t + 1.0), sn = t * c;
+                for (int k = 0; k < 4; k++) {
+                    double a = M[k][p], b = M[k][r];
+                    M[k][p] = c * a - sn * b;
+                    M[k][r] = sn * a + c * b;
+                }
+                for (int k = 0; k < 4; k++) {
+                    double a = M[p][k], b = M[r][k];
+                    M[p][k] = c * a - sn * b;
+                    M[r][k] = sn * a + c * b;
+                }
+                for (int k = 0; k < 4; k++) {
+                    double a = V[k][p], b = V[k][r];
+                    V[k][p] = c * a - sn * b;
+                    V[k][r] = sn * a + c * b;
+                }
+            }
+    }
+    int top = 0;
+    for (int i = 1; i < 4; i++)
+        if (M[i][i] > M[top][top]) top = i;
+    for (int k = 0; k < 4; k++) v[k] = V[k][top];
+}
+
+/* Best-fit rotation taking the centred points ref (k x 3) to cur (k x 3), as outputs._rotation
+ * gives it (Kabsch): here by Horn's quaternion, then the same rotation-vector formula. */
+static void best_rotation_3d(const double *ref, const double *cur, long k, double *rv) {
+    double S[3][3] = {{0}};
+    for (long i = 0; i < k; i++)
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < 3; b++) S[a][b] += ref[3 * i + a] * cur[3 * i + b];
+    double M[4][4] = {
+        {S[0][0] + S[1][1] + S[2][2], S[1][2] - S[2][1], S[2][0] - S[0][2], S[0][1] - S[1][0]},
+        {S[1][2] - S[2][1], S[0][0] - S[1][1] - S[2][2], S[0][1] + S[1][0], S[2][0] + S[0][2]},
+        {S[2][0] - S[0][2], S[0][1] + S[1][0], -S[0][0] + S[1][1] - S[2][2], S[1][2] + S[2][1]},
+        {S[0][1] - S[1][0], S[2][0] + S[0][2], S[1][2] + S[2][1], -S[0][0] - S[1][1] + S[2][2]},
+    };
+    double v[4];
+    sym4_top(M, v);
+    double w = v[0], x = v[1], y = v[2], zq = v[3];
+    double R[3][3] = {
+        {w * w + x * x - y * y - zq * zq, 2 * (x * y - w * zq), 2 * (x * zq + w * y)},
+        {2 * (x * y + w * zq), w * w - x * x + y * y - zq * zq, 2 * (y * zq - w * x)},
+        {2 * (x * zq - w * y), 2 * (y * zq + w * x), w * w - x * x - y * y + zq * zq},
+    };
+    double cth = (R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0;
+    double angle = acos(cth < -1.0 ? -1.0 : (cth > 1.0 ? 1.0 : cth));
+    if (angle < 1e-12) {
+        rv[0] = rv[1] = rv[2] = 0.0;
+        return;
+    }
+    double sc = angle / (2.0 * sin(angle));
+    rv[0] = (R[2][1] - R[1][2]) * sc;
+    rv[1] = (R[0][2] - R[2][0]) * sc;
+    rv[2] = (R[1][0] - R[0][1]) * sc;
+}
+
+/* finish_core for a 3D network: the same history update per tangential component
+ * (solvers._update_history), states, pressures, poses (outputs._attachments) and
+ * tensions. */
+static void finish_core_3d(const Net *z, const double *site, const double *q,
+                           const long long *ai, const double *as, const double *bone,
+                           double *out) {
+    const long U = z->U, S = z->S, A = (long)ai[0], NS = (long)ai[1], kd = 2;
+    const double *delta = site, *fn = site + U, *trial = site + (2 + kd) * U;
+    const double *ut = site + (2 + 2 * kd) * U;
+    double *slip = out, *relax = out + kd * U, *state = relax + U, *press = state + U;
+    double *trans = press + U, *rot = trans + 3 * A, *tens = rot + 3 * A;
+    for (long u = 0; u < U; u++) {
+        relax[u] = z->relax[u] + (fmax(delta[u], 0.0) - z->relax[u]) * (1.0 - z->fac[u]);
+        double bound = fn[u] > 0.0 ? (isfinite(z->mu[u]) ? z->mu[u] * fn[u] : INFINITY) : 0.0;
+        double most = 0.0;
+        for (long k = 0; k < kd; k++) {
+            long j = kd * u + k;
+            slip[j] = z->slip[j];
+            if (fabs(trial[j]) > most) most = fabs(trial[j]);
+            if (fabs(trial[j]) > bound) {
+                double force = copysign(bound, trial[j]), x = force / z->tk0[u];
+                for (int it = 0; it < 50; it++) {
+                    double f, kk;
+                    odd_curve(z, u, x, &f, &kk);
+                    double step = (f - force) / kk;
+                    x -= step;
+                    if (fabs(step) < 1e-15) break;
+                }
+                slip[j] += ut[j] - x;
+            }
+        }
+        if (fn[u] <= 0.0 || delta[u] < 0.0)
+            state[u] = 1.0; /* ContactState.LIFTED_OFF */
+        else if (most > bound + 1e-12)
+            state[u] = 2.0; /* SLIPPING */
+        else
+            state[u] = 0.0; /* IN_CONTACT */
+        press[u] = fn[u] / as[u];
+    }
+    long pos = 2;
+    const double *ref = as + U;
+    for (long a = 0; a < A; a++) {
+        long b = (long)ai[pos], k = (long)ai[pos + 1];
+        const long long *ids = ai + pos + 2;
+        const double *R = bone + 12 * b, *o = R + 9;
+        double *cur = (double *)malloc(sizeof(double) * 3 * (size_t)k);
+        double c[3] = {0.0, 0.0, 0.0};
+        for (long i = 0; i < k; i++)
+            for (int j = 0; j < 3; j++) {
+                double v = 0.0;
+                for (int m = 0; m < 3; m++) v += (q[3 * ids[i] + m] - o[m]) * R[3 * m + j];
+                if (cur) cur[3 * i + j] = v;
+                c[j] += v;
+            }
+        for (int j = 0; j < 3; j++) {
+            c[j] /= (double)k;
+            trans[3 * a + j] = c[j] - ref[j];
+        }
+        if (cur) {
+            for (long i = 0; i < k; i++)
+                for (int j = 0; j < 3; j++) cur[3 * i + j] -= c[j];
+            best_rotation_3d(ref + 3, cur, k, rot + 3 * a);
+            free(cur);
+        } else {
+            rot[3 * a] = rot[3 * a + 1] = rot[3 * a + 2] = NAN;
+        }
+        ref += 3 + 3 * k;
+        pos += 2 + k;
+    }
+    const long long *seg_strap = ai + pos;
+    const double *tension = site + (2 + 3 * kd) * U;
+    for (long k = 0; k < NS; k++) tens[k] = 0.0;
+    for (long g = 0; g < S; g++) {
+        long k = (long)seg_strap[g];
+        if (k >= 0 && k < NS) tens[k] = fmax(tens[k], tension[g]);
+    }
 }
 
 /* finish's work (see py_finish) on checked layouts; no Python needed. */
@@ -872,20 +1027,17 @@ static PyObject *py_finish(PyObject *self, PyObject *args) {
     Net z;
     long nbones, nref;
     if (load_net(o, bf, &z) < 0) goto done;
-    if (z.d != 2) {
-        PyErr_SetString(PyExc_ValueError, "kernel: finish covers 2D networks");
-        goto done;
-    }
-    if (take(o[3], &bf[3], 0, 8 * (5 * z.U + z.S), "site") < 0) goto done;
+    if (take(o[3], &bf[3], 0, 8 * ((2 + 3 * (z.d - 1)) * z.U + z.S), "site") < 0) goto done;
     if (take(o[4], &bf[4], 0, 8 * z.N, "q") < 0) goto done;
     if (take(o[5], &bf[5], 0, 8 * 2, "aints") < 0) goto done;
     if (check_attachments(&z, &bf[5], &nbones, &nref) < 0) goto done;
     const long long *ai = (const long long *)bf[5].b.buf;
     if (take(o[6], &bf[6], 0, 8 * (z.U + nref), "astat") < 0) goto done;
-    if (take(o[7], &bf[7], 0, 8 * 6 * nbones, "bone") < 0) goto done;
+    if (take(o[7], &bf[7], 0, 8 * bone_len(&z) * nbones, "bone") < 0) goto done;
     if (take(o[8], &bf[8], 1, 8 * finish_len(&z, ai), "out") < 0) goto done;
-    finish_core(&z, (const double *)bf[3].b.buf, (const double *)bf[4].b.buf, ai,
-                (const double *)bf[6].b.buf, (const double *)bf[7].b.buf, (double *)bf[8].b.buf);
+    (z.d == 2 ? finish_core : finish_core_3d)(
+        &z, (const double *)bf[3].b.buf, (const double *)bf[4].b.buf, ai,
+        (const double *)bf[6].b.buf, (const double *)bf[7].b.buf, (double *)bf[8].b.buf);
     ret = Py_None;
     Py_INCREF(ret);
 done:
@@ -2110,7 +2262,7 @@ static struct PyModuleDef module = {
 };
 
 /* bumped with every change of the array layout; kernel.py refuses a stale build */
-#define LAYOUT_VERSION 7
+#define LAYOUT_VERSION 8
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *mod = PyModule_Create(&module);

@@ -27,7 +27,7 @@ kd = d - 1 tangents per site):
 After a converged solve, ``finish`` does in C what ``solvers._update_history`` and
 ``outputs.estimate`` do in Python (the per-input work of the live node besides the
 solve): the history update, contact states, pressures, attachment poses and strap
-tensions, from the same buffers plus a per-model attachment layout (:func:`finish`; 2D).
+tensions, from the same buffers plus a per-model attachment layout (2D and 3D).
 ``sequence`` does both for every row of a quasi-static sequence in one call (2D), given an
 input buffer per pretension level (:func:`sequence_rows`), each row's torque inputs and
 time, and each row's history from the row before.
@@ -190,14 +190,14 @@ def newton(*args: Any) -> tuple[FloatArray, FloatArray, Forces, int, float]:
 @dataclass(frozen=True)
 class Finished:
     """What :func:`newton_finished` adds to a converged solve: the updated history and
-    the outputs (as :class:`outputs.Estimate` has them, for 2D)."""
+    the outputs (as :class:`outputs.Estimate` has them)."""
 
-    slip: FloatArray  # (U, 1)
+    slip: FloatArray  # (U, d - 1)
     relax: FloatArray  # (U,)
     state: NDArray[np.int64]  # (U,) ContactState values
     pressure: FloatArray  # (U,) [Pa]
-    translation: FloatArray  # (A, 2) [m]
-    rotation: FloatArray  # (A,) [rad]
+    translation: FloatArray  # (A, d) [m]
+    rotation: FloatArray  # (A,) about z in 2D, (A, 3) rotation vectors in 3D [rad]
     strap_tension: FloatArray  # (straps,) [N]
 
 
@@ -211,17 +211,21 @@ def newton_finished(
     res, inp, tail = _solve(model, prep, *rest)
     lay = layout(model, max_step)
     aints, astat = _attachment_layout(model)
-    U, A = lay.U, len(model.attachment_names)
+    U, A, d = lay.U, len(model.attachment_names), model.dim
     out = np.empty(finish_len(model))
     _c.finish(lay.ints, lay.stat, inp, tail, res[0], aints, astat, _bone_row(prep), out)
+    o = (d - 1) * U  # slip (U, d - 1), then relax, state, pressure, translation, rotation
+    nr = A if d == 2 else 3 * A
     fin = Finished(
-        slip=out[:U].reshape(U, 1),
-        relax=out[U : 2 * U],
-        state=out[2 * U : 3 * U].astype(np.int64),
-        pressure=out[3 * U : 4 * U],
-        translation=out[4 * U : 4 * U + 2 * A].reshape(A, 2),
-        rotation=out[4 * U + 2 * A : 4 * U + 3 * A],
-        strap_tension=out[4 * U + 3 * A :],
+        slip=out[:o].reshape(U, d - 1),
+        relax=out[o : o + U],
+        state=out[o + U : o + 2 * U].astype(np.int64),
+        pressure=out[o + 2 * U : o + 3 * U],
+        translation=out[o + 3 * U : o + 3 * U + d * A].reshape(A, d),
+        rotation=out[o + 3 * U + d * A : o + 3 * U + d * A + nr].reshape(
+            (A,) if d == 2 else (A, 3)
+        ),
+        strap_tension=out[o + 3 * U + d * A + nr :],
     )
     return (*res, fin)
 
@@ -229,7 +233,7 @@ def newton_finished(
 def finish_len(model: Model) -> int:
     """Doubles of one row of :func:`newton_finished`'s (and ``sequence``'s) outputs."""
     U, A, NS = model.n_sites, len(model.attachment_names), len(model.strap_names)
-    return 4 * U + 3 * A + NS
+    return (model.dim + 2) * U + (3 if model.dim == 2 else 6) * A + NS
 
 
 def finished_row(fin: Finished) -> FloatArray:
@@ -248,7 +252,9 @@ def finished_row(fin: Finished) -> FloatArray:
 
 
 def _bone_row(prep: Prepared) -> FloatArray:
-    return np.concatenate([prep.bone_R.reshape(-1, 4), prep.bone_o], axis=1).ravel()
+    """Per bone: R (d x d, row-major), then its origin (d)."""
+    d = prep.bone_o.shape[1]
+    return np.concatenate([prep.bone_R.reshape(-1, d * d), prep.bone_o], axis=1).ravel()
 
 
 def sequence_rows(model: Model, preps: list[Prepared]) -> tuple[FloatArray, FloatArray]:
@@ -355,7 +361,7 @@ def _attachment_layout(model: Model) -> tuple[NDArray[np.int64], FloatArray]:
     for a, ids in enumerate(model.attachment_nodes):
         mean = refs[a].mean(axis=0)
         ints += [int(model.attachment_bone[a]), len(ids), *(int(i) for i in ids)]
-        stat += [float(mean[0]), float(mean[1])]
+        stat += [float(v) for v in mean]
         stat += [float(v) for v in (refs[a] - mean).ravel()]
     ints += [int(k) for k in model.seg_strap]
     out = (np.array(ints, dtype=np.int64), np.array(stat))

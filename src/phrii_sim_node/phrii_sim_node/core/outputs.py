@@ -69,10 +69,13 @@ def estimate(model: Model, eq: Equilibrium) -> Estimate:
     f = eq.forces
     fin = eq.finished
     if fin is not None:  # the compiled kernel computed these with the solve (kernel.finish)
-        trans = np.zeros((len(fin.rotation), 3))
-        trans[:, :2] = fin.translation
-        rot = np.zeros_like(trans)
-        rot[:, 2] = fin.rotation
+        if model.dim == 2:
+            trans = np.zeros((len(fin.rotation), 3))
+            trans[:, :2] = fin.translation
+            rot = np.zeros_like(trans)
+            rot[:, 2] = fin.rotation
+        else:
+            trans, rot = fin.translation.copy(), fin.rotation.copy()
         pressure, state, tension = fin.pressure, fin.state, fin.strap_tension
     else:
         if model.dim == 2:

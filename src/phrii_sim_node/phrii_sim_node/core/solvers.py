@@ -415,8 +415,8 @@ def _newton(
     if model.backend is Backend.COMPILED:
         args = (model, prep, q, lam, hist.slip, hist.relax, factor, dyn, tol, max_iter, MAX_STEP_M)
         # the same Newton as below, in C; SolverError saying why unless it converged
-        if dyn is None and model.dim == 2:
-            # static 2D: the history update and the outputs are done in C as well
+        if dyn is None:
+            # static: the history update and the outputs are done in C as well
             q, lam, f, it, rmax, out = kernel_newton_finished(*args)
             return Equilibrium(
                 q, lam, History(out.slip, out.relax), f, it, rmax, prep.u, None, prep, out
