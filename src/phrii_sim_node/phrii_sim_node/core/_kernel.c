@@ -859,47 +859,12 @@ static void best_rotation_3d(const double *ref, const double *cur, long k, doubl
     rv[2] = (R[1][0] - R[0][1]) * sc;
 }
 
-/* finish_core for a 3D network: the same history update per tangential component
- * (solvers._update_history), states, pressures, poses (outputs._attachments) and
- * tensions. */
-static void finish_core_3d(const Net *z, const double *site, const double *q,
-                           const long long *ai, const double *as, const double *bone,
-                           double *out) {
-    const long U = z->U, S = z->S, A = (long)ai[0], NS = (long)ai[1], kd = 2;
-    const double *delta = site, *fn = site + U, *trial = site + (2 + kd) * U;
-    const double *ut = site + (2 + 2 * kd) * U;
-    double *slip = out, *relax = out + kd * U, *state = relax + U, *press = state + U;
-    double *trans = press + U, *rot = trans + 3 * A, *tens = rot + 3 * A;
-    for (long u = 0; u < U; u++) {
-        relax[u] = z->relax[u] + (fmax(delta[u], 0.0) - z->relax[u]) * (1.0 - z->fac[u]);
-        double bound = fn[u] > 0.0 ? (isfinite(z->mu[u]) ? z->mu[u] * fn[u] : INFINITY) : 0.0;
-        double most = 0.0;
-        for (long k = 0; k < kd; k++) {
-            long j = kd * u + k;
-            slip[j] = z->slip[j];
-            if (fabs(trial[j]) > most) most = fabs(trial[j]);
-            if (fabs(trial[j]) > bound) {
-                double force = copysign(bound, trial[j]), x = force / z->tk0[u];
-                for (int it = 0; it < 50; it++) {
-                    double f, kk;
-                    odd_curve(z, u, x, &f, &kk);
-                    double step = (f - force) / kk;
-                    x -= step;
-                    if (fabs(step) < 1e-15) break;
-                }
-                slip[j] += ut[j] - x;
-            }
-        }
-        if (fn[u] <= 0.0 || delta[u] < 0.0)
-            state[u] = 1.0; /* ContactState.LIFTED_OFF */
-        else if (most > bound + 1e-12)
-            state[u] = 2.0; /* SLIPPING */
-        else
-            state[u] = 0.0; /* IN_CONTACT */
-        press[u] = fn[u] / as[u];
-    }
+/* The 3D attachment poses (outputs._attachments): centroid displacement and best-fit
+ * rotation vector of each attachment in its bone frame (bone: R 3 x 3, origin). */
+static void poses_3d(const double *q, const long long *ai, const double *ref,
+                     const double *bone, double *trans, double *rot) {
+    const long A = (long)ai[0];
     long pos = 2;
-    const double *ref = as + U;
     for (long a = 0; a < A; a++) {
         long b = (long)ai[pos], k = (long)ai[pos + 1];
         const long long *ids = ai + pos + 2;
@@ -928,49 +893,13 @@ static void finish_core_3d(const Net *z, const double *site, const double *q,
         ref += 3 + 3 * k;
         pos += 2 + k;
     }
-    const long long *seg_strap = ai + pos;
-    const double *tension = site + (2 + 3 * kd) * U;
-    for (long k = 0; k < NS; k++) tens[k] = 0.0;
-    for (long g = 0; g < S; g++) {
-        long k = (long)seg_strap[g];
-        if (k >= 0 && k < NS) tens[k] = fmax(tens[k], tension[g]);
-    }
 }
 
-/* finish's work (see py_finish) on checked layouts; no Python needed. */
-static void finish_core(const Net *z, const double *site, const double *q, const long long *ai,
-                        const double *as, const double *bone, double *out) {
-    const long U = z->U, S = z->S, A = (long)ai[0], NS = (long)ai[1];
-    const double *delta = site, *fn = site + U, *trial = site + 3 * U, *ut = site + 4 * U;
-    double *slip = out, *relax = out + U, *state = out + 2 * U, *press = out + 3 * U;
-    double *trans = out + 4 * U, *rot = trans + 2 * A, *tens = rot + A;
-    for (long u = 0; u < U; u++) {
-        relax[u] = z->relax[u] + (fmax(delta[u], 0.0) - z->relax[u]) * (1.0 - z->fac[u]);
-        /* model.friction_bound: 0 at a lifted site, whose spring returns to rest */
-        double bound = fn[u] > 0.0 ? (isfinite(z->mu[u]) ? z->mu[u] * fn[u] : INFINITY) : 0.0;
-        slip[u] = z->slip[u];
-        if (fabs(trial[u]) > bound) {
-            /* displacement at which the elastic tangential force equals the bound */
-            double force = copysign(bound, trial[u]), x = force / z->tk0[u];
-            for (int it = 0; it < 50; it++) {
-                double f, k;
-                odd_curve(z, u, x, &f, &k);
-                double step = (f - force) / k;
-                x -= step;
-                if (fabs(step) < 1e-15) break;
-            }
-            slip[u] += ut[u] - x;
-        }
-        if (fn[u] <= 0.0 || delta[u] < 0.0)
-            state[u] = 1.0; /* ContactState.LIFTED_OFF */
-        else if (fabs(trial[u]) > bound + 1e-12)
-            state[u] = 2.0; /* SLIPPING */
-        else
-            state[u] = 0.0; /* IN_CONTACT */
-        press[u] = fn[u] / as[u];
-    }
+/* The 2D attachment poses (outputs._attachments_2d; bone: R 2 x 2, origin). */
+static void poses_2d(const double *q, const long long *ai, const double *ref,
+                     const double *bone, double *trans, double *rot) {
+    const long A = (long)ai[0];
     long pos = 2;
-    const double *ref = as + U;
     for (long a = 0; a < A; a++) {
         long b = (long)ai[pos], k = (long)ai[pos + 1];
         const long long *ids = ai + pos + 2;
@@ -997,8 +926,51 @@ static void finish_core(const Net *z, const double *site, const double *q, const
         ref += 2 + 2 * k;
         pos += 2 + k;
     }
+}
+
+/* finish's work (see py_finish) on checked layouts, 2D or 3D; no Python needed. */
+static void finish_core(const Net *z, const double *site, const double *q, const long long *ai,
+                        const double *as, const double *bone, double *out) {
+    const long U = z->U, S = z->S, A = (long)ai[0], NS = (long)ai[1], kd = z->d - 1;
+    const double *delta = site, *fn = site + U, *trial = site + (2 + kd) * U;
+    const double *ut = site + (2 + 2 * kd) * U;
+    double *slip = out, *relax = out + kd * U, *state = relax + U, *press = state + U;
+    double *trans = press + U, *rot = trans + z->d * A, *tens = rot + (z->d == 2 ? A : 3 * A);
+    for (long u = 0; u < U; u++) {
+        relax[u] = z->relax[u] + (fmax(delta[u], 0.0) - z->relax[u]) * (1.0 - z->fac[u]);
+        /* model.friction_bound: 0 at a lifted site, whose spring returns to rest */
+        double bound = fn[u] > 0.0 ? (isfinite(z->mu[u]) ? z->mu[u] * fn[u] : INFINITY) : 0.0;
+        double most = 0.0; /* the largest trial component, for the contact state */
+        for (long c = 0; c < kd; c++) {
+            long j = kd * u + c;
+            slip[j] = z->slip[j];
+            if (fabs(trial[j]) > most) most = fabs(trial[j]);
+            if (fabs(trial[j]) > bound) {
+                /* displacement at which the elastic tangential force equals the bound */
+                double force = copysign(bound, trial[j]), x = force / z->tk0[u];
+                for (int it = 0; it < 50; it++) {
+                    double f, k;
+                    odd_curve(z, u, x, &f, &k);
+                    double step = (f - force) / k;
+                    x -= step;
+                    if (fabs(step) < 1e-15) break;
+                }
+                slip[j] += ut[j] - x;
+            }
+        }
+        if (fn[u] <= 0.0 || delta[u] < 0.0)
+            state[u] = 1.0; /* ContactState.LIFTED_OFF */
+        else if (most > bound + 1e-12)
+            state[u] = 2.0; /* SLIPPING */
+        else
+            state[u] = 0.0; /* IN_CONTACT */
+        press[u] = fn[u] / as[u];
+    }
+    (z->d == 2 ? poses_2d : poses_3d)(q, ai, as + U, bone, trans, rot);
+    long pos = 2;
+    for (long a = 0; a < A; a++) pos += 2 + (long)ai[pos + 1];
     const long long *seg_strap = ai + pos;
-    const double *tension = site + 5 * U;
+    const double *tension = site + (2 + 3 * kd) * U;
     for (long k = 0; k < NS; k++) tens[k] = 0.0;
     for (long g = 0; g < S; g++) {
         long k = (long)seg_strap[g];
@@ -1035,9 +1007,8 @@ static PyObject *py_finish(PyObject *self, PyObject *args) {
     if (take(o[6], &bf[6], 0, 8 * (z.U + nref), "astat") < 0) goto done;
     if (take(o[7], &bf[7], 0, 8 * bone_len(&z) * nbones, "bone") < 0) goto done;
     if (take(o[8], &bf[8], 1, 8 * finish_len(&z, ai), "out") < 0) goto done;
-    (z.d == 2 ? finish_core : finish_core_3d)(
-        &z, (const double *)bf[3].b.buf, (const double *)bf[4].b.buf, ai,
-        (const double *)bf[6].b.buf, (const double *)bf[7].b.buf, (double *)bf[8].b.buf);
+    finish_core(&z, (const double *)bf[3].b.buf, (const double *)bf[4].b.buf, ai,
+                (const double *)bf[6].b.buf, (const double *)bf[7].b.buf, (double *)bf[8].b.buf);
     ret = Py_None;
     Py_INCREF(ret);
 done:
