@@ -77,7 +77,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if res.ambiguous and res.selected[-1:] != [args.pick]:
         nxt = decide(net, sessions, res)
         extra['next_experiment'] = nxt.summary
-        files.update(write_protocol(nxt.protocol, 'next_experiment'))
+        if nxt.protocol is not None:
+            files.update(write_protocol(nxt.protocol, 'next_experiment'))
     aug = None
     aug_name = None
     if res.selected:

@@ -42,7 +42,7 @@ BISECT = 4
 
 @dataclass
 class Proposal:
-    protocol: ses.Protocol
+    protocol: ses.Protocol | None  # None: no experiment of the menu is safe to propose
     summary: dict[str, Any]
 
 
@@ -94,9 +94,9 @@ def _predict(net: Network, f: Fit, s: Session) -> np.ndarray:
     return s.runner.run(build_model(net, f.params, f.values, f.effects))
 
 
-def separation(net: Network, a: Fit, b: Fit, s: Session) -> float:
-    """Chi-square of b's prediction against a's as if a were the truth (calibration free)."""
-    fa, fb = _predict(net, a, s), _predict(net, b, s)
+def separation(fa: np.ndarray, fb: np.ndarray, s: Session) -> float:
+    """Chi-square of prediction ``fb`` against ``fa`` as if a were the truth (calibration
+    free), at the design points of ``s``."""
     z, _, _ = calibrate(replace(s.points, y=fa), fb)
     return float(np.sum(z**2))
 
@@ -105,19 +105,38 @@ def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
     """The menu protocol that best separates the ambiguous rivals (worst pair counts)."""
     last = res.rounds[-1]
     rivals = [c.fit for c in last.candidates if c.effect in res.ambiguous]
+    names = [c.effect for c in last.candidates if c.effect in res.ambiguous]
     noise = np.mean([s.points.noise_raw for s in sessions], axis=0)
     mocap_t = sessions[0].points.mocap_t
     rate = 1.0 / float(np.median(np.diff(mocap_t))) if len(mocap_t) > 1 else 100.0
     scored = []
+    unsafe: list[dict[str, str]] = []
     for desc, prot in menu():
         try:
             s = design_points(net, prot, noise, rate)
-            sep = min(
-                separation(net, a, b, s) for i, a in enumerate(rivals) for b in rivals[i + 1 :]
-            )
+            preds = [_predict(net, f, s) for f in rivals]
         except SolverError:
             continue
+        # an experiment in which a rival turns the attachment over is not proposed: on
+        # such a hand the plate would come off (a 5 kN/m series compliance on another hand
+        # made 'vary moment at 2 N' the best separation, 1.3e7, by one rival turning over)
+        over = [e for e, p in zip(names, preds, strict=True) if turned_over(p) is not None]
+        if over:
+            unsafe.append({'description': desc, 'turns_over_under': ', '.join(over)})
+            continue
+        sep = min(separation(a, b, s) for i, a in enumerate(preds) for b in preds[i + 1 :])
         scored.append((sep, desc, prot))
+    if not scored:
+        return Proposal(
+            None,
+            {
+                'description': 'No experiment of the menu separates '
+                f'{", ".join(res.ambiguous)} without turning the attachment over under one of '
+                'them.',
+                'alternatives': [],
+                'not_proposed': unsafe,
+            },
+        )
     scored.sort(key=lambda x: -x[0])
     sep, desc, prot = scored[0]
     summary = {
@@ -127,6 +146,7 @@ def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
         'yaml': 'next_experiment.yaml',
         'csv': 'next_experiment.csv',
         'alternatives': [{'description': d, 'separation_chi2': s_} for s_, d, _ in scored],
+        'not_proposed': unsafe,
     }
     return Proposal(prot, summary)
 

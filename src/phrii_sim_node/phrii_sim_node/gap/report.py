@@ -424,14 +424,18 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
         lines += ['**The model fits: no missing effect.**', '']
     if rep.get('next_experiment'):
         ne = rep['next_experiment']
-        lines += [
-            '## The experiment that would decide',
-            '',
-            ne['description'],
-            f'(predicted separation {ne["separation_chi2"]:.0f} chi2 units; '
-            f'schedule in `{ne["csv"]}`)',
-            '',
-        ]
+        lines += ['## The experiment that would decide', '', ne['description']]
+        if 'csv' in ne:
+            lines.append(
+                f'(predicted separation {ne["separation_chi2"]:.0f} chi2 units; '
+                f'schedule in `{ne["csv"]}`)'
+            )
+        for u in ne.get('not_proposed', []):
+            lines.append(
+                f'Not proposed: {u["description"]} (the attachment would turn over under '
+                f'{u["turns_over_under"]}).'
+            )
+        lines.append('')
     lines += [
         f'Held-out rmse: {b["heldout_rmse"]:.3f} sigma before, {a["heldout_rmse"]:.3f} '
         f'after; gap reduction {rep["gap_reduction"]:.0%}.',
