@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -299,22 +299,25 @@ def subject_power(
             confused: list[str | None] = []
             for hand, hand_doc in zip(hands, docs, strict=True):
                 params = {**mag.fixed, mag.param: value}
+                y: FloatArray | None = None
+                base: Fit | None = None
+                f: Fit | None = None
                 try:
                     if truth_at is None:
                         y = s.runner.run(compile_model(catalogue.switched_on(hand, e, params)))
                     else:
                         y = truth_at(WinklerTruth(hand_doc, {e: params}, {}))
-                    # a plate turned over is no session: the attachment came off this hand
-                    over.append(turned_over(y) is not None)
+                except SolverError:
+                    pass
+                # a plate turned over is no session: the attachment came off this hand
+                over.append(y is not None and turned_over(y) is not None)
+                if y is not None and not over[-1]:
                     sess = [Session(replace(s.points, y=y), s.runner)]
-                    base: Fit | None = None
-                    f: Fit | None = None
-                    if not over[-1]:
+                    try:
                         base = fit_variant(net, sess, (), {}, None, 40, tight=True)
                         f = fit_variant(net, sess, (e,), base.values, e, 12)
-                except SolverError:
-                    base = f = None
-                    over += [False] * (len(shares) + 1 - len(over))
+                    except SolverError:
+                        base = f = None
                 if base is None or f is None:
                     shares.append(math.nan)
                     evid.append(math.nan)
@@ -373,7 +376,7 @@ def _confused_with(
     return best
 
 
-def _winkler_points(s: Session, protocol: ses.Protocol) -> Any:
+def _winkler_points(s: Session, protocol: ses.Protocol) -> Callable[[WinklerTruth], FloatArray]:
     """A function: a Winkler truth's outputs at the design points of ``s`` (solved at the
     times the core's runner steps through, in order, as synth runs it)."""
     sched = ses.schedule(protocol)
