@@ -235,13 +235,13 @@ def synthesize(
     if over is not None:
         tq_o = float(np.interp(t_true[over], sched.t_torque, sched.torque))
         kt = max(int(np.searchsorted(sched.t_tension, t_true[over], side='right')) - 1, 0)
-        hidden = ', '.join(f'{e} {ps}' for e, ps in effects.items()) or 'nothing hidden'
+        hidden = ', '.join(f'{e} {ps}' for e, ps in effects.items())
         msg = (
             f'the truth turns the attachment over ({math.degrees(y[over, 0]):.0f} deg at '
             f't = {t_true[over]:.2f} s, torque {tq_o:.2f} N m, pretension '
             f'{sched.tension[kt, 0]:.1f} N; beyond '
             f'{math.degrees(TURN_LIMIT_RAD):.0f} deg the plate no longer lies on the hand): '
-            f'{hidden} is too strong for this protocol'
+            + (f'{hidden} is too strong for this protocol' if hidden else 'no session')
         )
         raise GapConfigError(msg)
     m = len(t_true)
