@@ -8,6 +8,8 @@ Prints one row per session and the counts (false positives, right names, wrong n
         [--parallel 2] [--only null|effects] [--engine core|winkler] [--model NET.yaml]
         [--json OUT.json]
     .venv/bin/python bench/gap_suite.py --rescore OUT.json [OUT2.json ...]
+    .venv/bin/python bench/gap_suite.py --hide strap_elasticity.stiffness_n_per_m=4500 \
+        --base 1130 --hands 5            # one effect at one magnitude on 5 other hands
 
 ``--base`` offsets every seed, so a reviewer can run sessions this project never saw.
 ``--rescore`` applies the current naming rule (``workflow.apply_gates``) to the round-1
@@ -41,6 +43,7 @@ GAP = [sys.executable, '-m', 'phrii_sim_node.cli.gap']
 KEEP: Path | None = None  # --keep: sessions kept here and re-used by later runs
 JOBS = 1
 MODEL: list[str] = []  # --model: the analysis network (default: the shipped one)
+PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
 
 
 def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[str, Any]:
@@ -48,7 +51,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
     bag, truth, out = tmp / name, tmp / f'{name}_TRUTH.yaml', tmp / f'{name}_out'
     eff = ['--effect', effect]
     synth = [*GAP, 'synth', *eff, '--seed', str(seed), '--subject', str(seed)]
-    synth += ['--engine', engine, '--protocol', protocol, '--torque-rate', '200']
+    synth += ['--engine', engine, '--protocol', protocol, '--torque-rate', '200', *PARAM]
     kept = KEEP / name if KEEP else None
     if kept is not None and (kept / 'TRUTH.yaml').exists():
         bag, hidden = kept / 'bag', (kept / 'TRUTH.yaml').read_text()  # a kept session
@@ -212,15 +215,29 @@ def main() -> int:
     ap.add_argument('--rescore', nargs='+', help='re-apply the rule to these suite JSONs')
     ap.add_argument('--model', help='analysis network YAML (default: the shipped one)')
     ap.add_argument('--engine', choices=('core', 'winkler'), help='one kind of truth only')
+    ap.add_argument(
+        '--hide',
+        metavar='EFFECT.PARAM=VALUE',
+        help='instead of the suite: this effect at this magnitude on --hands hands '
+        '(seeds --base..; one parameter, the others drawn)',
+    )
+    ap.add_argument('--hands', type=int, default=5, help='hands for --hide')
     args = ap.parse_args()
     if args.rescore:
         return rescore(args.rescore)
-    global KEEP, JOBS, MODEL
+    global KEEP, JOBS, MODEL, PARAM
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs
     MODEL = ['--model', str(Path(args.model).resolve())] if args.model else []
     jobs: list[tuple[str, str, int]] = []
-    for e_i, engine in enumerate(('core', 'winkler')):
+    if args.hide:
+        effect = args.hide.split('.', 1)[0]
+        if effect not in EFFECTS or '=' not in args.hide:
+            ap.error(f'--hide {args.hide}: EFFECT.PARAM=VALUE with EFFECT one of {EFFECTS}')
+        PARAM = ['--param', args.hide]
+        engine = args.engine or 'core'
+        jobs = [(effect, engine, args.base + k) for k in range(args.hands)]
+    for e_i, engine in enumerate(() if args.hide else ('core', 'winkler')):
         if args.engine and engine != args.engine:
             continue
         if args.only != 'effects':
