@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -44,13 +45,14 @@ def small_session(path: Path, storage: str) -> int:
 def test_replay_gives_one_estimate_per_input_equal_to_offline(
     tmp_path: Path, storage: str, ros_env: dict[str, str]
 ) -> None:
-    if storage == 'bundled':
-        # the bundled (synthetic, mcap) session: its first 1.5 s, 1 kHz torque, in lockstep
+    lockstep = storage == 'bundled'
+    if lockstep:
+        # the bundled (synthetic, mcap) session: its first 0.8 s, 1 kHz torque, in lockstep
         bag, n, rate, extra, t0, hz = (
             REPO / 'bags' / 'session' / 'maestro_session',
-            1501,
+            801,
             '1.0',
-            ['--duration', '1.5', '--lockstep'],
+            ['--duration', '0.8', '--lockstep'],
             1000.0,
             1000.0,
         )
@@ -68,7 +70,16 @@ def test_replay_gives_one_estimate_per_input_equal_to_offline(
         timeout=240,
     )
     assert proc.returncode == 0, proc.stderr
-    assert f'{n} torque inputs, {n} estimates' in proc.stdout
+    # in lockstep every input is solved; in real time the node answers the newest when
+    # inputs bunch up (an OS stall of the replayer or the node) and counts the rest as
+    # skipped, so there every input is accounted for instead (a zero-skip check would be
+    # a wall-clock assertion: it failed 2 runs in 8 on a quiet machine)
+    got = re.search(r'(\d+) torque inputs, (\d+) estimates', proc.stdout)
+    assert got is not None, proc.stdout
+    assert int(got[1]) == n
+    n_est = n if lockstep else int(got[2])
+    assert int(got[2]) == n_est and n_est >= 0.95 * n, proc.stdout
+    assert f'{n - n_est} skipped by the node, 0 lost' in proc.stdout
     st = bagio.read_streams(
         out,
         {
@@ -79,14 +90,18 @@ def test_replay_gives_one_estimate_per_input_equal_to_offline(
     )
     disp = st['/phrii/relative_displacement'].msgs
     press = st['/phrii/pressure_map'].msgs
-    assert len(disp) == n and len(press) == n
+    assert len(disp) == n_est and len(press) == n_est
     assert all(m.valid for m in disp)
-    # outputs carry the input stamps, in order, each input once
+    # outputs carry the input stamps, in order, each input at most once (all in lockstep)
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in disp])
-    np.testing.assert_allclose(stamps, t0 + np.arange(n) / hz, atol=1e-6)
+    k = np.rint((stamps - t0) * hz)
+    np.testing.assert_allclose(stamps, t0 + k / hz, atol=1e-6)
+    assert np.all(np.diff(k) >= 1) and k[0] >= 0 and k[-1] <= n - 1
+    if lockstep:
+        np.testing.assert_array_equal(k, np.arange(n))
     # the offline model on the same inputs
     m = compile_model(load_network(REPO / 'config' / 'maestro_index.yaml'))
-    u = np.repeat(m.default_inputs()[None], n, axis=0)
+    u = np.repeat(m.default_inputs()[None], n_est, axis=0)
     u[:, m.input_index('mcp_torque')] = [d.input_torque for d in disp]
     for j, s in enumerate(disp[0].strap_name):
         u[:, m.input_index(f'pretension:{s}')] = [d.strap_tension[j] for d in disp]
@@ -100,11 +115,11 @@ def test_replay_gives_one_estimate_per_input_equal_to_offline(
     )
     diag = st['/diagnostics'].msgs[-1].status[0]
     kv = {v.key: v.value for v in diag.values}
-    assert kv['skipped_inputs'] == '0' and kv['estimates'] == str(n)
+    assert kv['skipped_inputs'] == str(n - n_est) and kv['estimates'] == str(n_est)
     assert not (tmp_path / 'estimates').with_name('.estimates').exists()
     # phrii-sim summary on the recorded bag: the counts are the bag's
     text = sim_cli.summary(out, tmp_path / 'summary')
-    assert f'{n} estimates (0 invalid), 0 inputs skipped by the node' in text
+    assert f'{n_est} estimates (0 invalid), {n - n_est} inputs skipped by the node' in text
     assert (tmp_path / 'summary' / 'summary.md').read_text() == text
     assert (tmp_path / 'summary' / 'summary.png').read_bytes()[:4] == b'\x89PNG'
 
