@@ -175,8 +175,10 @@ def rescore(paths: list[str]) -> int:
             bool(good)
             and any(
                 c is not good[0]
-                and c.evidence > BIC_MARGIN
-                and good[0].evidence - c.evidence < AMBIGUITY_BIC
+                and (
+                    c.only_short_of_lead
+                    or (c.evidence > BIC_MARGIN and good[0].evidence - c.evidence < AMBIGUITY_BIC)
+                )
                 for c in cands
             )
         )

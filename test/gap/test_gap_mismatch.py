@@ -235,6 +235,23 @@ def test_two_explanations_short_only_of_the_lead_are_rivals() -> None:
     assert clear[0].qualifies and rival_explanations(clear) == []
 
 
+def test_a_complete_runner_up_makes_the_best_a_guess() -> None:
+    """A runner-up that passes every gate but the lead is a rival of the qualifying best
+    (ambiguous, not named: on hand 1142 strap elasticity was named for a hidden series
+    compliance that passed all else); one that also fails the share gate is not."""
+    from phrii_sim_node.gap.workflow import LEAD, apply_gates, rivals_of
+
+    blocks = np.zeros(3, dtype=np.int64)
+    both = [_cand('a', 1000.0, 0.9, 1.0), _cand('b', 0.95 * 1000.0 / LEAD, 0.85, 1.0)]
+    apply_gates(both)
+    assert both[0].qualifies and both[1].only_short_of_lead
+    assert rivals_of(both[0], both, blocks) == [both[1]]
+    weak = [_cand('a', 1000.0, 0.9, 1.0), _cand('b', 0.95 * 1000.0 / LEAD, 0.5, 1.0)]
+    apply_gates(weak)
+    assert weak[0].qualifies and not weak[1].only_short_of_lead
+    assert rivals_of(weak[0], weak, blocks) == []
+
+
 def test_partial_share_and_rivals() -> None:
     """A partial explanation is named when it removes most of what model + discrepancy
     leave and predicts held-out blocks beyond it strongly (relaxation on subject 554:

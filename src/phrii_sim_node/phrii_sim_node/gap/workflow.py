@@ -611,6 +611,32 @@ def apply_gates(cands: list[Candidate]) -> None:
         c.qualifies = not c.reasons
 
 
+def rivals_of(
+    best: Candidate, cands: list[Candidate], blocks: NDArray[np.int64]
+) -> list[Candidate]:
+    """The candidates that make naming ``best`` a guess. A rival need not pass every
+    gate: one that fits the data about as well (tempered evidence within
+    :data:`AMBIGUITY_BIC`, held-out difference < :data:`CV_SE`) but fails a plausibility
+    gate (an open profile, say) is one; and so is one that passes every gate but the lead,
+    a complete explanation of its own (hidden series compliance on another hand: strap
+    elasticity 2396 named, series compliance 703 passing all else; in the six suites no
+    named effect had such a runner-up)."""
+    return [
+        c
+        for c in cands
+        if c is not best
+        and not c.fit.failed
+        and (
+            c.only_short_of_lead
+            or (
+                c.evidence > BIC_MARGIN
+                and best.evidence - c.evidence < AMBIGUITY_BIC
+                and disc.block_gain_se(c.fit.cv_z, best.fit.cv_z, blocks) < CV_SE
+            )
+        )
+    ]
+
+
 def rival_explanations(cands: list[Candidate]) -> list[str]:
     """The effects that each explain the misfit and pass every gate but the lead, when no
     candidate qualifies and two or more do so: rival explanations (outcome 'ambiguous',
@@ -727,17 +753,7 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
             break
         best = good[0]
         blocks = blocks_of(sessions)
-        # a rival need not pass every gate: one that fits the data about as well but fails
-        # a plausibility gate (an open profile, say) still makes naming the best a guess
-        rivals = [
-            c
-            for c in cands
-            if c is not best
-            and not c.fit.failed
-            and c.evidence > BIC_MARGIN
-            and best.evidence - c.evidence < AMBIGUITY_BIC
-            and disc.block_gain_se(c.fit.cv_z, best.fit.cv_z, blocks) < CV_SE
-        ]
+        rivals = rivals_of(best, cands, blocks)
         if picked:
             why = 'ambiguous' if rnd.ambiguous else 'no candidate qualifies'
             rnd.note = f'{why}; {opts.pick} picked by the user'
