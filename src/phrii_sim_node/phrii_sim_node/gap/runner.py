@@ -220,13 +220,17 @@ class Track:
             self.out[i] = kernel.finished_row(eq.finished)
             return
         e = estimate(model, eq)  # solved on a path that did not finish in C
-        U = self.U
-        row = self.out[i]
-        row[:U], row[U : 2 * U] = eq.history.slip[:, 0], eq.history.relax
-        row[2 * U : 3 * U], row[3 * U : 4 * U] = e.state, e.pressure
-        row[4 * U : 4 * U + 2 * self.A] = e.translation[:, :2].ravel()
-        row[4 * U + 2 * self.A : 4 * U + 3 * self.A] = e.rotation[:, 2]
-        row[4 * U + 3 * self.A :] = e.strap_tension
+        self.out[i] = kernel.finished_row(
+            kernel.Finished(
+                slip=eq.history.slip,
+                relax=eq.history.relax,
+                state=e.state,
+                pressure=e.pressure,
+                translation=e.translation[:, :2],
+                rotation=e.rotation[:, 2],
+                strap_tension=e.strap_tension,
+            )
+        )
 
     def equilibrium(self, i: int, u: FloatArray) -> Equilibrium:
         """Row ``i`` as a start and history for the Python path (no forces)."""
