@@ -126,26 +126,14 @@ def test_kernel_steady_state_and_step_equal_reference(k: int) -> None:
         np.testing.assert_allclose(step.v, slow_step.v, atol=1e-8, rtol=0)
 
 
-@needs_kernel
-@pytest.mark.parametrize('k', range(6))
-def test_kernel_history_and_outputs_equal_reference(k: int) -> None:
-    """The C history update and outputs (kernel.finish) against solvers._update_history and
-    outputs.estimate, along quasi-static sequences through lift-off and gross slip."""
+def _finished_like_reference(
+    m: Model, r: Model, seq: list[np.ndarray], rot: list[float] | None = None
+) -> set[int]:
+    """Steps ``seq`` with the compiled model ``m`` (history and outputs from
+    kernel.finish) and the reference ``r``; asserts them equal; the contact states seen
+    (and into ``rot`` the largest |rotation| of each step)."""
     from phrii_sim_node.core.estimator import Estimator
-    from phrii_sim_node.core.model import ContactState
 
-    m, r = _pair(k)
-    rng = np.random.default_rng(300 + k)
-    base = _random_inputs(m, rng)
-    for i, n in enumerate(m.input_names):
-        if n.startswith('pretension:'):
-            base[i] = 2.5  # low enough for the torques below to lift a plate end
-    tq = [i for i, n in enumerate(m.input_names) if 'torque' in n]
-    seq = []
-    for t in (0.0, 0.2, 0.45, 0.45, -0.3, -0.45, 0.1, 0.0):
-        u = base.copy()
-        u[tq] = t
-        seq.append(u)
     fast, slow = Estimator(m), Estimator(r)
     states: set[int] = set()
     for i, u in enumerate(seq):
@@ -175,6 +163,31 @@ def test_kernel_history_and_outputs_equal_reference(k: int) -> None:
             )
         assert ea.peak_pressure == pytest.approx(eb.peak_pressure, abs=1e-3)
         assert ea.state.dtype == eb.state.dtype
+        if rot is not None:
+            rot.append(float(np.abs(ea.rotation).max()))
+    return states
+
+
+@needs_kernel
+@pytest.mark.parametrize('k', range(6))
+def test_kernel_history_and_outputs_equal_reference(k: int) -> None:
+    """The C history update and outputs (kernel.finish) against solvers._update_history and
+    outputs.estimate, along quasi-static sequences through lift-off and gross slip."""
+    from phrii_sim_node.core.model import ContactState
+
+    m, r = _pair(k)
+    rng = np.random.default_rng(300 + k)
+    base = _random_inputs(m, rng)
+    for i, n in enumerate(m.input_names):
+        if n.startswith('pretension:'):
+            base[i] = 2.5  # low enough for the torques below to lift a plate end
+    tq = [i for i, n in enumerate(m.input_names) if 'torque' in n]
+    seq = []
+    for t in (0.0, 0.2, 0.45, 0.45, -0.3, -0.45, 0.1, 0.0):
+        u = base.copy()
+        u[tq] = t
+        seq.append(u)
+    states = _finished_like_reference(m, r, seq)
     # the sequences reach what the C code has to get right, not only plain contact
     assert int(ContactState.LIFTED_OFF) in states
     if k == 5:
@@ -186,38 +199,16 @@ def test_kernel_history_and_outputs_equal_reference_3d() -> None:
     """kernel.finish in 3D (slip return-mapped per tangential component, the best-fit
     rotation by Horn's quaternion) against the reference's update and Kabsch SVD, along a
     sequence of the 3D plate through lift-off and gross slip, turned about an oblique axis."""
-    from phrii_sim_node.core.estimator import Estimator
     from phrii_sim_node.core.model import ContactState
 
     m, r = _pair(7)
     assert m.dim == 3 and m.input_names == ('torque', 'push', 'shear', 'pretension:st')
-    fast, slow = Estimator(m), Estimator(r)
-    states: set[int] = set()
     seq = [(0, 0, 0), (0.05, 1, 0), (0.15, 1, 0.5), (0.15, 1, 2), (-0.15, 2, -2), (-0.3, 0.5, 0)]
-    for i, (t, p, s) in enumerate([*seq, (0.0, 0.5, 1.5), (0.0, 0.0, 0.0)]):
-        u = np.array([t, p, s, 3.0])
-        a, b = fast.step(0.1 * i, u), slow.step(0.1 * i, u)
-        assert a.equilibrium.finished is not None and b.equilibrium.finished is None
-        np.testing.assert_allclose(
-            a.equilibrium.history.slip, b.equilibrium.history.slip, atol=1e-11, rtol=0
-        )
-        np.testing.assert_allclose(
-            a.equilibrium.history.relax, b.equilibrium.history.relax, atol=1e-11, rtol=0
-        )
-        ea, eb = a.estimate, b.estimate
-        np.testing.assert_array_equal(ea.state, eb.state)
-        states |= set(ea.state.tolist())
-        for name, atol in (
-            ('translation', 1e-11),
-            ('rotation', 1e-9),
-            ('pressure', 1e-3),
-            ('strap_tension', 1e-8),
-        ):
-            np.testing.assert_allclose(
-                getattr(ea, name), getattr(eb, name), atol=atol, rtol=0, err_msg=name
-            )
+    rows = [np.array([t, p, s, 3.0]) for t, p, s in [*seq, (0.0, 0.5, 1.5), (0.0, 0.0, 0.0)]]
+    rot: list[float] = []
+    states = _finished_like_reference(m, r, rows, rot)
     assert {int(ContactState.LIFTED_OFF), int(ContactState.SLIPPING)} <= states
-    assert float(np.abs(ea.rotation).max()) > 0.05  # turned about all three axes on the way
+    assert rot[-1] > 0.05  # turned about all three axes on the way (and left so)
     # a 2D-sized bone buffer (R 2 x 2 and origin per bone) is refused, never read past
     prep = prepare(m, np.array([0.1, 1.0, 0.5, 3.0]))
     h = History.zero(m)
