@@ -184,7 +184,7 @@ def _cand(
     evidence: float,
     share: float,
     scale: float,
-    heldout: float = 5.0,
+    heldout: float = 50.0,
     share_disc: float = 0.0,
 ) -> Any:
     """A scored candidate that passes every gate but the ones under test."""
@@ -273,6 +273,21 @@ def test_partial_share_and_rivals() -> None:
     c = [_cand('a', 1000.0, 0.7, 1.0, HELDOUT_PART - 1.0, 0.9)]
     apply_gates(c)
     assert not c[0].qualifies
+
+
+def test_held_out_evidence_over_the_discrepancy_needs_a_margin() -> None:
+    """Held out, a candidate must beat model + discrepancy by the same very strong margin
+    as in-sample: strap elasticity on seed 952 (series compliance hidden: 1121, held out
+    -24) passed every other gate at 1307 and held out 4."""
+    from phrii_sim_node.gap.workflow import BIC_MARGIN, apply_gates
+
+    strap = [_cand('strap', 1307.0, 0.89, 1.0, 4.3), _cand('series', 1121.0, 0.88, 1.0, -24.3)]
+    apply_gates(strap)
+    assert not strap[0].qualifies
+    assert strap[0].reasons == [f'held-out evidence over model + discrepancy 4.3 <= {BIC_MARGIN:g}']
+    clear = [_cand('strap', 1307.0, 0.89, 1.0, BIC_MARGIN + 1.0)]
+    apply_gates(clear)
+    assert clear[0].qualifies
     rivals = [_cand('a', 1983.0, 0.93, 1.0, 127.0), _cand('b', 856.0, 0.84, 1.0, -48.8)]
     apply_gates(rivals)
     assert rivals[0].qualifies, rivals[0].reasons

@@ -270,7 +270,8 @@ def compile_model(
 ) -> Model:
     """Build the arrays of ``net``; ``overrides`` scale uncertain parameters by path
     (``materials.<name>.modulus_scale``, ``straps.<name|*>.stiffness_scale``,
-    ``bushings.<name|*>.stiffness_scale``, ``sites.<name|*>.thickness_scale``).
+    ``bushings.<name|*>.stiffness_scale``, ``sites.<name|*>.thickness_scale``; additive:
+    ``attachments.<name|*>.shift_m``, the attachment's contact sites moved along its bone).
 
     ``backend`` picks the implementation every solver uses for this model (see
     :mod:`.backend`): ``'auto'`` (compiled where it applies), ``'reference'``, ``'compiled'``.
@@ -325,6 +326,16 @@ def compile_model(
     bone_axis = tuple(b.axis for b in net.bones)
     bone_default = np.array([b.angle_rad for b in net.bones])
     ref_R, ref_o = _bone_poses(dim, bone_parent, bone_origin, bone_axis, bone_default)
+    # placement: an attachment's contact sites moved along its bone's x axis (a subject's
+    # fit of the device; the linkage joints stay), additive in m
+    site_nodes = {s.node for s in net.sites}
+    for att in net.attachments:
+        dx = ov.get(f'attachments.{att.name}.shift_m', 0.0) + ov.get('attachments.*.shift_m', 0.0)
+        if dx:
+            along = ref_R[bidx[att.bone]][:, 0]
+            for node in att.nodes:
+                if node in site_nodes:
+                    pos[idx[node]] += dx * along
 
     # effects
     stiff = net.effect_on('tissue_strain_stiffening')
@@ -536,7 +547,13 @@ def _override_paths(net: Network) -> set[str]:
         'bushings.*.stiffness_scale'
     }
     paths |= {f'sites.{s.name}.thickness_scale' for s in net.sites} | {'sites.*.thickness_scale'}
+    paths |= {f'attachments.{a.name}.shift_m' for a in net.attachments} | {'attachments.*.shift_m'}
     return paths
+
+
+def additive(path: str) -> bool:
+    """Whether an override path adds (a placement in m, 0 = as written) rather than scales."""
+    return path.endswith('.shift_m')
 
 
 def _normal_chain(

@@ -591,15 +591,15 @@ def parse_network(doc: Any) -> Network:
         w = f'priors.{name}'
         pr = _mapping(pr, w)
         _check_keys(pr, {'path', 'nominal', 'lower', 'upper', 'source'}, w)
-        nominal = _num(pr.get('nominal', 1.0), f'{w}.nominal')
+        path = str(_need(pr, 'path', w))
+        # a placement (an added shift in m) is 0 as written, a scale 1
+        nominal = _num(pr.get('nominal', 0.0 if path.endswith('.shift_m') else 1.0), f'{w}.nominal')
         lo = _num(_need(pr, 'lower', w), f'{w}.lower')
         hi = _num(_need(pr, 'upper', w), f'{w}.upper')
         if not lo <= nominal <= hi:
             msg = f'{w}: nominal {nominal} outside [{lo}, {hi}]'
             raise ConfigError(msg)
-        priors.append(
-            Prior(name, str(_need(pr, 'path', w)), nominal, lo, hi, str(pr.get('source', '')))
-        )
+        priors.append(Prior(name, path, nominal, lo, hi, str(pr.get('source', ''))))
 
     net = Network(
         name=str(doc.get('name', 'network')),

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from ..core.errors import ConfigError, SolverError
-from ..core.model import Model, compile_model
+from ..core.model import Model, additive, compile_model
 from ..core.network import Network
 from . import catalogue
 from .data import Points
@@ -103,6 +103,11 @@ def prior_params(net: Network, widen: float = 1.0, frozen: tuple[str, ...] = ())
     out = []
     for pr in net.priors:
         if pr.path in frozen:
+            continue
+        if additive(pr.path):  # a placement: linear about its nominal
+            lo = pr.nominal + widen * (pr.lower - pr.nominal)
+            hi = pr.nominal + widen * (pr.upper - pr.nominal)
+            out.append(Param(pr.name, pr.path, None, lo, hi, pr.nominal, False))
             continue
         lo = math.exp(math.log(pr.nominal) + widen * (math.log(pr.lower) - math.log(pr.nominal)))
         hi = math.exp(math.log(pr.nominal) + widen * (math.log(pr.upper) - math.log(pr.nominal)))

@@ -274,11 +274,12 @@ def _start_values(
     effects: tuple[str, ...],
     base: dict[str, float],
     new: str | None,
-) -> dict[str, float]:
-    """Current values for known parameters; the new effect's best start on a grid."""
+) -> list[dict[str, float]]:
+    """Current values for known parameters; for a new effect, its best grid start from the
+    current priors and its best from the nominal ones (one start when they coincide)."""
     start = {p.name: base.get(p.name, p.nominal) for p in params}
     if new is None:
-        return start
+        return [start]
     # the baseline's priors bend to absorb the missing effect, so starts from the nominal
     # priors are tried too
     nominal = {**start, **{p.name: p.nominal for p in params if p.effect is None}}
@@ -286,8 +287,9 @@ def _start_values(
     # a start whose run needs the core's slow settling (about 1 s a solve) is a poor start:
     # it is skipped, not settled (19 of 46 s of a 'steps' run went there)
     obj.fallbacks = False
-    best, best_cost = start, math.inf
+    out: list[dict[str, float]] = []
     for prior_start in (start, nominal):
+        best, best_cost = None, math.inf
         for combo in catalogue.starts(new):
             trial = dict(prior_start)
             trial.update({f'{new}.{k}': v for k, v in combo.items()})
@@ -296,7 +298,9 @@ def _start_values(
             cost = float(z @ z)
             if cost < best_cost:
                 best, best_cost = trial, cost
-    return best
+        if best is not None and best not in out:
+            out.append(best)
+    return out or [start]
 
 
 def params_for(net: Network, effects: tuple[str, ...], widen: float = 1.0) -> list[Param]:
@@ -318,8 +322,13 @@ def fit_variant(
     tight: bool = False,
 ) -> Fit:
     params = params_for(net, effects, widen)
-    start = _start_values(net, sessions, params, effects, base, new)
-    return fit(net, sessions, params, effects, start, max_nfev, tight)
+    # each start fitted, the better kept: the lowest start by one run can be where the
+    # effect's gradient vanishes (slip at mu 0.5 on a 136 s session of another hand: 1.40e6
+    # -> 1.37e6 after 9 iterations, where the nominal priors' best start, 1.43e6, reached
+    # 4.4e5 and the truth's mu 0.254 is fitted as 0.28)
+    starts = _start_values(net, sessions, params, effects, base, new)
+    fits = [fit(net, sessions, params, effects, s, max_nfev, tight) for s in starts]
+    return min(fits, key=lambda f: (f.failed, f.chi2))
 
 
 def _fit_job(args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
@@ -576,9 +585,12 @@ def apply_gates(cands: list[Candidate]) -> None:
             c.reasons.append(f'tempered evidence {c.evidence:.1f} <= {BIC_MARGIN:g}')
         if c.cv_gain_se < CV_SE:
             c.reasons.append(f'held-out gain over the model {c.cv_gain_se:.1f} SE < {CV_SE:g}')
-        if c.heldout_evidence_disc <= 0.0:
+        # held out, too, by a very strong margin: strap elasticity on seed 952 (series
+        # compliance hidden) passed every other gate at 4, the truth at -24
+        if c.heldout_evidence_disc <= BIC_MARGIN:
             c.reasons.append(
-                f'held-out evidence over model + discrepancy {c.heldout_evidence_disc:.1f} <= 0'
+                'held-out evidence over model + discrepancy '
+                f'{c.heldout_evidence_disc:.1f} <= {BIC_MARGIN:g}'
             )
         if c.at_bound:
             c.reasons.append(f'at a search bound: {", ".join(c.at_bound)}')

@@ -96,15 +96,21 @@ class WinklerTruth:
         self.effects = {k: dict(v) for k, v in effects.items()}
         nodes = {k: np.array(v['position_m'], dtype=float) for k, v in doc['nodes'].items()}
         mats = doc['materials']
+        att = doc['attachments']
         scale = {m: 1.0 for m in mats}
         strap_scale = 1.0
+        site_nodes = {s['node'] for s in doc['sites'].values()}
         for path, v in priors.items():
             parts = path.split('.')
             if parts[0] == 'materials':
                 scale[parts[1]] *= float(v)
             elif parts[0] == 'straps':
                 strap_scale *= float(v)
-        att = doc['attachments']
+            elif parts[0] == 'attachments' and parts[-1] == 'shift_m':
+                # a plate's placement: its pads move along the bone (x), its joint stays
+                for n in att[parts[1]]['nodes']:
+                    if n in site_nodes:
+                        nodes[n][0] += float(v)
         self.plate_nodes = [
             list(att['metacarpal_plate']['nodes']),
             list(att['phalanx_plate']['nodes']),
