@@ -27,6 +27,12 @@ def test_below_power_limit_finds_nothing_and_plan_says_so(tmp_path: Path) -> Non
     assert list(rep['other_subjects']['effects']) == [EFFECT] and len(other['levels']) == 1
     assert other['levels'][0][PARAM] == 0.006  # the strong end
     assert 'On other hands (1 drawn' in (out / 'power.md').read_text()
+    assert 'take the model as the truth' not in (out / 'power.md').read_text()
+    # without --subjects the limits say what they assume
+    from phrii_sim_node.gap.experiment import write_power
+
+    own = {k: v for k, v in rep.items() if k != 'other_subjects'}
+    assert '--subjects K gives the power on K other hands' in write_power(own, None)
     limit, below = power['smallest_detectable'], power['largest_undetectable']
     assert power['parameter'] == PARAM and power['direction'] == 'above'
     assert 0.0 < below < limit < 0.006  # bracketed inside the range tried

@@ -413,7 +413,14 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
             else f'  {e}: not detectable up to the strongest level tried'
         )
     other = rep.get('other_subjects')
-    if other is not None:
+    if other is None:
+        # a user reads these as what a real session can show: it cannot, on another hand
+        lines.append(
+            'These limits take the model as the truth. On another hand it is not, and the '
+            'limits there are far weaker (often no level is detectable): --subjects K '
+            'gives the power on K other hands (docs/gap.md).'
+        )
+    else:
         lines.append(
             f'On other hands ({other["subjects"]} drawn as synth --subject draws them'
             + (', on Winkler foundations' if other.get('engine') == 'winkler' else '')
