@@ -250,6 +250,12 @@ def test_a_complete_runner_up_makes_the_best_a_guess() -> None:
     apply_gates(weak)
     assert weak[0].qualifies and not weak[1].only_short_of_lead
     assert rivals_of(weak[0], weak, blocks) == []
+    # beside a best that fits within the noise, a runner-up that still misfits is none
+    # (own synth, strap elasticity hidden, seed 3: strap 4485 at the noise, slip 242)
+    noise = [_cand('strap', 4485.0, 1.0, 0.0), _cand('slip', 242.0, 0.85, 1.0)]
+    apply_gates(noise)
+    assert noise[0].qualifies and noise[1].only_short_of_lead
+    assert rivals_of(noise[0], noise, blocks) == []
 
 
 def test_partial_share_and_rivals() -> None:
@@ -301,7 +307,8 @@ def test_ambiguous_on_another_hand_with_an_experiment_the_hand_can_do(tmp_path: 
     the report is ambiguous between the two, the truth among them. Its deciding experiment
     is one the hand can do: 'vary moment at 2 N', the best separation by far (1.3e7), turns
     the plate over under both rivals and is not proposed (synth refuses it on this hand).
-    The proposed session, analysed with the first, names no wrong effect."""
+    The proposed session, analysed with the first, names no wrong effect, and the truth
+    passes every gate there."""
     from phrii_sim_node.cli import gap as cli
     from phrii_sim_node.io.yamlio import dump_yaml
 
@@ -326,3 +333,9 @@ def test_ambiguous_on_another_hand_with_an_experiment_the_hand_can_do(tmp_path: 
     truth2.unlink()
     both = run([bag, bag2], tmp_path / 'out2')
     assert named(both) in ([], ['series_compliance']), named(both)
+    # with the proposed session the truth passes every gate and strap elasticity does not
+    # predict held-out blocks beyond the discrepancy (with held-out refits free to leave
+    # the priors' bounds, both were at -84 and -147: a model-form error)
+    by = {c['effect']: c for c in both['candidates'] if c['round'] == 1}
+    assert by['series_compliance']['qualifies'], by['series_compliance']['not_named_because']
+    assert not by['strap_elasticity']['qualifies']

@@ -321,3 +321,41 @@ def test_a_model_that_turns_the_plate_over_is_a_failed_run(tiny_bag: tuple[Path,
         assert bool(np.all(obj(x) == gfit.PENALTY)) is bad
     model = gfit.build_model(net, params, val, ('strap_elasticity',))
     assert runner.turned_over(sessions[0].runner.run(model)) is not None
+
+
+def test_gauss_newton_step_keeps_parameters_in_their_bounds() -> None:
+    """The held-out refit's step (``fit.gn_step``): inside the bounds it is the plain least
+    squares step; where that leaves them it equals a direct bounded solve of the whole
+    problem (the free columns projected out exactly) and stays inside."""
+    from types import SimpleNamespace
+
+    from phrii_sim_node.gap.fit import Param, gn_step
+    from scipy.optimize import lsq_linear
+
+    rng = np.random.default_rng(1)
+    bounded = 0
+    for _ in range(100):
+        npar, nfree, n_prior = 4, 7, 3
+        jac = rng.standard_normal((60, npar + nfree))
+        z = 3.0 * rng.standard_normal(60)
+        params = [Param(f'p{i}', f'p{i}', None, 0.5, 2.0, 1.0, True) for i in range(npar)]
+        x = np.log(rng.uniform(0.5, 2.0, npar))
+        x[0] = np.log(2.0)  # one at its upper bound, as a fit on another hand often is
+        f = SimpleNamespace(params=params, x=x)
+        rows = rng.random(60) < 0.8
+        d = gn_step(f, jac, z, rows, n_prior)  # type: ignore[arg-type]
+        prior = np.hstack([np.zeros((n_prior, npar + nfree - n_prior)), np.eye(n_prior)])
+        a, b = np.vstack([jac[rows], prior]), np.concatenate([z[rows], np.zeros(n_prior)])
+        lo, hi = np.log(0.5) - x, np.log(2.0) - x
+        free = np.linalg.lstsq(a, -b, rcond=None)[0]
+        assert np.all(d[:npar] >= lo - 1e-12) and np.all(d[:npar] <= hi + 1e-12)
+        if np.all(free[:npar] >= lo) and np.all(free[:npar] <= hi):
+            np.testing.assert_allclose(d, free, rtol=0, atol=1e-12)
+            continue
+        bounded += 1
+        lb, ub = np.full(len(d), -np.inf), np.full(len(d), np.inf)
+        lb[:npar], ub[:npar] = np.minimum(lo, -1e-12), np.maximum(hi, 1e-12)
+        ref = lsq_linear(a, -b, bounds=(lb, ub), tol=1e-14).x
+        cost, best = np.sum((a @ d + b) ** 2), np.sum((a @ ref + b) ** 2)
+        assert cost <= best * (1 + 1e-10)
+    assert bounded > 50  # the bounds were active in most draws

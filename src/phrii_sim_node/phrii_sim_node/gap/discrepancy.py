@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .fit import FOLDS, Fit, Session, folds_of
+from .fit import FOLDS, Fit, Session, folds_of, gn_step
 
 FloatArray = NDArray[np.float64]
 
@@ -67,36 +67,25 @@ def basis(sessions: list[Session], scale: float = 1.0) -> FloatArray:
     return np.concatenate(cols, axis=0)
 
 
-def _solve(jac: FloatArray, z: FloatArray, n_prior: int) -> FloatArray:
-    """Minimiser of ||z + J d||^2 + ||d[-n_prior:]||^2 (standard-normal prior on the last
-    ``n_prior`` columns)."""
-    p = jac.shape[1]
-    prior = np.zeros((n_prior, p))
-    prior[:, p - n_prior :] = np.eye(n_prior)
-    a = np.vstack([jac, prior])
-    b = np.concatenate([-z, np.zeros(n_prior)])
-    d, *_ = np.linalg.lstsq(a, b, rcond=None)
-    return np.asarray(d)
-
-
 def with_discrepancy(
     f: Fit, sessions: list[Session], scale: float = 1.0
 ) -> tuple[FloatArray, FloatArray, float]:
     """The fit plus the discrepancy term: (residuals (3N,), held-out residuals (3N,) by
-    block cross-validation (the term and a Gauss-Newton step refitted on the other folds),
+    block cross-validation (the term and a Gauss-Newton step refitted on the other folds,
+    the parameters inside their bounds),
     the discrepancy's rms share [noise units])."""
     if scale <= 0.0:
         return f.z, f.cv_z, 0.0
     bd = basis(sessions, scale)
     jac = np.column_stack([f.jac, bd]) if f.jac.size else bd
     nd = bd.shape[1]
-    d = _solve(jac, f.z, nd)
+    d = gn_step(f, jac, f.z, None, nd)
     z_full = f.z + jac @ d
     folds = folds_of(sessions)
     cv = np.empty_like(f.z)
     for k in range(FOLDS):
         te = folds == k
-        dk = _solve(jac[~te], f.z[~te], nd)
+        dk = gn_step(f, jac, f.z, ~te, nd)
         cv[te] = f.z[te] + jac[te] @ dk
     share = float(np.sqrt(np.mean((bd @ d[-nd:]) ** 2)))
     return z_full, cv, share

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, lsq_linear
 
 from ..core.errors import ConfigError, SolverError
 from ..core.model import Model, additive, compile_model
@@ -338,18 +338,57 @@ def folds_of(sessions: list[Session]) -> NDArray[np.int64]:
     return blocks_of(sessions) % FOLDS
 
 
+def gn_step(
+    f: Fit, jac: FloatArray, z: FloatArray, rows: NDArray[np.bool_] | None = None, n_prior: int = 0
+) -> FloatArray:
+    """Gauss-Newton step ``d`` from the fit ``f`` minimising ``||z + jac d||^2`` over
+    ``rows`` (all if None) plus a standard-normal prior on the last ``n_prior`` columns, the
+    fitted parameters (the first ``len(f.params)`` columns) kept inside their bounds, the
+    other columns (calibration, discrepancy) free. Unbounded, a fit whose priors sit at
+    their bounds (usual on another hand) steps past them: on hand 0 the baseline's held-out
+    chi-square came out at 2.7e5 against 5.1e5 in-sample, and every candidate's held-out
+    evidence was judged against that."""
+    a, b = (jac, z) if rows is None else (jac[rows], z[rows])
+    p = jac.shape[1]
+    if n_prior:
+        prior = np.zeros((n_prior, p))
+        prior[:, p - n_prior :] = np.eye(n_prior)
+        a, b = np.vstack([a, prior]), np.concatenate([b, np.zeros(n_prior)])
+    d, *_ = np.linalg.lstsq(a, -b, rcond=None)
+    npar = len(f.params)
+    lo = np.array([q.to_x(q.lower) for q in f.params]) - f.x[:npar]
+    hi = np.array([q.to_x(q.upper) for q in f.params]) - f.x[:npar]
+    if npar == 0 or (np.all(d[:npar] >= lo) and np.all(d[:npar] <= hi)):
+        return np.asarray(d)
+    # the free columns projected out (QR), the box problem is the parameters' alone:
+    # p x p, solved exactly; then the free columns by least squares given them
+    ap, af = a[:, :npar], a[:, npar:]
+    if af.shape[1]:
+        qf, _ = np.linalg.qr(af)
+        ap_r, b_r = ap - qf @ (qf.T @ ap), b - qf @ (qf.T @ b)
+    else:
+        ap_r, b_r = ap, b
+    qp, rp = np.linalg.qr(ap_r)
+    # a parameter at its bound may not move past it (a tiny open interval for the solver)
+    box = (np.minimum(lo, -1e-12), np.maximum(hi, 1e-12))
+    dp = np.clip(lsq_linear(rp, -(qp.T @ b_r), bounds=box, method='bvls').x, lo, hi)
+    out = np.empty(p)
+    out[:npar] = dp
+    if af.shape[1]:
+        out[npar:] = np.linalg.lstsq(af, -(b + ap @ dp), rcond=None)[0]
+    return out
+
+
 def cv_residuals(f: Fit, sessions: list[Session]) -> FloatArray:
     """Held-out residuals of block cross-validation, each fold refitted on the others by
-    one Gauss-Newton step from the full fit (exact for a locally linear model)."""
+    one Gauss-Newton step from the full fit inside the parameters' bounds (exact for a
+    locally linear model)."""
     folds = folds_of(sessions)
     out = np.empty_like(f.z)
     for k in range(FOLDS):
         te = folds == k
-        tr = ~te
-        jm = f.jac
-        if jm.shape[1]:
-            step, *_ = np.linalg.lstsq(jm[tr], -f.z[tr], rcond=None)
-            out[te] = f.z[te] + jm[te] @ step
+        if f.jac.shape[1]:
+            out[te] = f.z[te] + f.jac[te] @ gn_step(f, f.jac, f.z, ~te)
         else:
             out[te] = f.z[te]
     return out

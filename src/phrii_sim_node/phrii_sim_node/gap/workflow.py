@@ -632,14 +632,17 @@ def rivals_of(
     gate (an open profile, say) is one; and so is one that passes every gate but the lead,
     a complete explanation of its own (hidden series compliance on another hand: strap
     elasticity 2396 named, series compliance 703 passing all else; in the six suites no
-    named effect had such a runner-up)."""
+    named effect had such a runner-up). A runner-up that still misfits is no complete
+    explanation beside a best that fits within the noise (strap elasticity hidden, own
+    synth seed 3: strap 4485 at the noise, slip 242 short only of the lead)."""
+    at_noise = best.discrepancy_scale == 0.0
     return [
         c
         for c in cands
         if c is not best
         and not c.fit.failed
         and (
-            c.only_short_of_lead
+            (c.only_short_of_lead and not (at_noise and c.discrepancy_scale > 0.0))
             or (
                 c.evidence > BIC_MARGIN
                 and best.evidence - c.evidence < AMBIGUITY_BIC
