@@ -859,71 +859,52 @@ static void best_rotation_3d(const double *ref, const double *cur, long k, doubl
     rv[2] = (R[1][0] - R[0][1]) * sc;
 }
 
-/* The 3D attachment poses (outputs._attachments): centroid displacement and best-fit
- * rotation vector of each attachment in its bone frame (bone: R 3 x 3, origin). */
-static void poses_3d(const double *q, const long long *ai, const double *ref,
-                     const double *bone, double *trans, double *rot) {
-    const long A = (long)ai[0];
+/* The attachment poses (outputs._attachments, outputs._attachments_2d): centroid
+ * displacement and best-fit rotation of each attachment in its bone frame (bone, per bone:
+ * R d x d, then its origin): the angle in 2D, the rotation vector in 3D. */
+static void poses(long d, const double *q, const long long *ai, const double *ref,
+                  const double *bone, double *trans, double *rot) {
+    enum { SMALL = 48 }; /* node coordinates held on the stack (16 nodes in 3D) */
+    const long A = (long)ai[0], nr = d == 2 ? 1 : 3;
     long pos = 2;
     for (long a = 0; a < A; a++) {
         long b = (long)ai[pos], k = (long)ai[pos + 1];
         const long long *ids = ai + pos + 2;
-        const double *R = bone + 12 * b, *o = R + 9;
-        double *cur = (double *)malloc(sizeof(double) * 3 * (size_t)k);
+        const double *R = bone + (d * d + d) * b, *o = R + d * d;
+        double small[SMALL];
+        double *cur = d * k <= SMALL ? small : (double *)malloc(sizeof(double) * d * (size_t)k);
         double c[3] = {0.0, 0.0, 0.0};
         for (long i = 0; i < k; i++)
-            for (int j = 0; j < 3; j++) {
+            for (long j = 0; j < d; j++) {
                 double v = 0.0;
-                for (int m = 0; m < 3; m++) v += (q[3 * ids[i] + m] - o[m]) * R[3 * m + j];
-                if (cur) cur[3 * i + j] = v;
+                for (long m = 0; m < d; m++) v += (q[d * ids[i] + m] - o[m]) * R[d * m + j];
+                if (cur) cur[d * i + j] = v;
                 c[j] += v;
             }
-        for (int j = 0; j < 3; j++) {
+        for (long j = 0; j < d; j++) {
             c[j] /= (double)k;
-            trans[3 * a + j] = c[j] - ref[j];
+            trans[d * a + j] = c[j] - ref[j];
         }
         if (cur) {
             for (long i = 0; i < k; i++)
-                for (int j = 0; j < 3; j++) cur[3 * i + j] -= c[j];
-            best_rotation_3d(ref + 3, cur, k, rot + 3 * a);
-            free(cur);
+                for (long j = 0; j < d; j++) cur[d * i + j] -= c[j];
+            if (d == 2) {
+                double cross = 0.0, dot = 0.0;
+                for (long i = 0; i < k; i++) {
+                    double px = cur[2 * i], py = cur[2 * i + 1];
+                    double rx = ref[2 + 2 * i], ry = ref[3 + 2 * i];
+                    cross += rx * py - ry * px;
+                    dot += rx * px + ry * py;
+                }
+                rot[a] = atan2(cross, dot);
+            } else {
+                best_rotation_3d(ref + 3, cur, k, rot + 3 * a);
+            }
+            if (cur != small) free(cur);
         } else {
-            rot[3 * a] = rot[3 * a + 1] = rot[3 * a + 2] = NAN;
+            for (long j = 0; j < nr; j++) rot[nr * a + j] = NAN;
         }
-        ref += 3 + 3 * k;
-        pos += 2 + k;
-    }
-}
-
-/* The 2D attachment poses (outputs._attachments_2d; bone: R 2 x 2, origin). */
-static void poses_2d(const double *q, const long long *ai, const double *ref,
-                     const double *bone, double *trans, double *rot) {
-    const long A = (long)ai[0];
-    long pos = 2;
-    for (long a = 0; a < A; a++) {
-        long b = (long)ai[pos], k = (long)ai[pos + 1];
-        const long long *ids = ai + pos + 2;
-        const double *R = bone + 6 * b;
-        double cx = 0.0, cy = 0.0;
-        for (long i = 0; i < k; i++) {
-            double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
-            cx += x * R[0] + y * R[2];
-            cy += x * R[1] + y * R[3];
-        }
-        cx /= (double)k;
-        cy /= (double)k;
-        double cross = 0.0, dot = 0.0;
-        for (long i = 0; i < k; i++) {
-            double x = q[2 * ids[i]] - R[4], y = q[2 * ids[i] + 1] - R[5];
-            double px = x * R[0] + y * R[2] - cx, py = x * R[1] + y * R[3] - cy;
-            double rx = ref[2 + 2 * i], ry = ref[3 + 2 * i];
-            cross += rx * py - ry * px;
-            dot += rx * px + ry * py;
-        }
-        trans[2 * a] = cx - ref[0];
-        trans[2 * a + 1] = cy - ref[1];
-        rot[a] = atan2(cross, dot);
-        ref += 2 + 2 * k;
+        ref += d + d * k;
         pos += 2 + k;
     }
 }
@@ -966,7 +947,7 @@ static void finish_core(const Net *z, const double *site, const double *q, const
             state[u] = 0.0; /* IN_CONTACT */
         press[u] = fn[u] / as[u];
     }
-    (z->d == 2 ? poses_2d : poses_3d)(q, ai, as + U, bone, trans, rot);
+    poses(z->d, q, ai, as + U, bone, trans, rot);
     long pos = 2;
     for (long a = 0; a < A; a++) pos += 2 + (long)ai[pos + 1];
     const long long *seg_strap = ai + pos;
