@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from phrii_sim_node.core import uncertainty as un
 from phrii_sim_node.core.errors import ConfigError
-from phrii_sim_node.core.model import additive, compile_model
-from phrii_sim_node.core.network import Network, Prior, parse_network
+from phrii_sim_node.core.model import compile_model
+from phrii_sim_node.core.network import Network, Prior, additive, parse_network
 from phrii_sim_node.core.outputs import estimate
 from phrii_sim_node.core.solvers import prepare, solve_steady
 from phrii_sim_node.gap.fit import prior_params

@@ -551,11 +551,6 @@ def _override_paths(net: Network) -> set[str]:
     return paths
 
 
-def additive(path: str) -> bool:
-    """Whether an override path adds (a placement in m, 0 = as written) rather than scales."""
-    return path.endswith('.shift_m')
-
-
 def _normal_chain(
     net: Network, s: Site, area: float, scale: object, stiff: dict[str, float] | None
 ) -> tuple[PiecewiseLinear, float]:

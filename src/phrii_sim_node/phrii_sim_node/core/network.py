@@ -138,6 +138,11 @@ class Effect:
     ci95: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
+def additive(path: str) -> bool:
+    """Whether a parameter path adds (a placement in m, 0 = as written) rather than scales."""
+    return path.endswith('.shift_m')
+
+
 @dataclass(frozen=True)
 class Prior:
     """Uncertain baseline parameter: a path into the network, its range, and why."""
@@ -148,6 +153,19 @@ class Prior:
     lower: float
     upper: float
     source: str
+
+    @property
+    def additive(self) -> bool:
+        return additive(self.path)
+
+    def span(self, factor: float) -> tuple[float, float]:
+        """The range stretched by ``factor`` about the nominal, in the coordinate it is
+        read in: linear for a placement, log for a scale."""
+        if self.additive:
+            nom = self.nominal
+            return nom + factor * (self.lower - nom), nom + factor * (self.upper - nom)
+        ln = math.log(self.nominal)
+        return ln + factor * (math.log(self.lower) - ln), ln + factor * (math.log(self.upper) - ln)
 
 
 @dataclass(frozen=True)
@@ -593,7 +611,7 @@ def parse_network(doc: Any) -> Network:
         _check_keys(pr, {'path', 'nominal', 'lower', 'upper', 'source'}, w)
         path = str(_need(pr, 'path', w))
         # a placement (an added shift in m) is 0 as written, a scale 1
-        nominal = _num(pr.get('nominal', 0.0 if path.endswith('.shift_m') else 1.0), f'{w}.nominal')
+        nominal = _num(pr.get('nominal', 0.0 if additive(path) else 1.0), f'{w}.nominal')
         lo = _num(_need(pr, 'lower', w), f'{w}.lower')
         hi = _num(_need(pr, 'upper', w), f'{w}.upper')
         if not lo <= nominal <= hi:

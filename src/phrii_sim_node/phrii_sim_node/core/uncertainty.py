@@ -46,7 +46,7 @@ from .kernel import layout as kernel_layout
 from .kernel import sensitivities as kernel_sensitivities
 from .kernel import sensitivity_input as kernel_input
 from .kernel import uncertainty_check as kernel_check
-from .model import Forces, Model, Prepared, additive, compile_model, contact_states
+from .model import Forces, Model, Prepared, compile_model, contact_states
 from .network import Network
 from .outputs import Estimate, _attachments, _attachments_2d
 from .solvers import Equilibrium, constraints, forces, kkt_matrix, prepare, relax_factor
@@ -170,7 +170,7 @@ def prior_sources(net: Network, skip: set[str] | None = None) -> list[Source]:
     for pr in net.priors:
         if skip and pr.path in skip:
             continue
-        if additive(pr.path):
+        if pr.additive:
             # a placement moves the plate's reference pose, which the first-order outputs
             # take as fixed (dy/dz|q of the poses is zero): left to the gap fit
             continue

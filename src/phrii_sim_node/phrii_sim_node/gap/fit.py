@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares, lsq_linear
 
 from ..core.errors import ConfigError, SolverError
-from ..core.model import Model, additive, compile_model
+from ..core.model import Model, compile_model
 from ..core.network import Network
 from . import catalogue
 from .data import Points
@@ -99,19 +99,16 @@ class Fit:
 
 
 def prior_params(net: Network, widen: float = 1.0, frozen: tuple[str, ...] = ()) -> list[Param]:
-    """The config's priors as parameters; ``widen`` stretches each range in log space."""
+    """The config's priors as parameters; ``widen`` stretches each range about its nominal
+    (:meth:`Prior.span`)."""
     out = []
     for pr in net.priors:
         if pr.path in frozen:
             continue
-        if additive(pr.path):  # a placement: linear about its nominal
-            lo = pr.nominal + widen * (pr.lower - pr.nominal)
-            hi = pr.nominal + widen * (pr.upper - pr.nominal)
-            out.append(Param(pr.name, pr.path, None, lo, hi, pr.nominal, False))
-            continue
-        lo = math.exp(math.log(pr.nominal) + widen * (math.log(pr.lower) - math.log(pr.nominal)))
-        hi = math.exp(math.log(pr.nominal) + widen * (math.log(pr.upper) - math.log(pr.nominal)))
-        out.append(Param(pr.name, pr.path, None, lo, hi, pr.nominal, True))
+        lo, hi = pr.span(widen)  # a placement linear about its nominal, a scale in log
+        if not pr.additive:
+            lo, hi = math.exp(lo), math.exp(hi)
+        out.append(Param(pr.name, pr.path, None, lo, hi, pr.nominal, not pr.additive))
     return out
 
 

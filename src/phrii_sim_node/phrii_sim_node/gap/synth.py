@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import ConfigError
-from ..core.model import additive, compile_model
+from ..core.model import compile_model
 from ..core.network import EFFECTS, Network
 from ..io import session as ses
 from ..io.yamlio import dump_yaml, load_yaml, write_text_atomic
@@ -110,14 +110,8 @@ def draw_priors(net: Network, rng: np.random.Generator, spread: float) -> dict[s
     """Truth values of the baseline's uncertain multipliers, inside their prior ranges."""
     out = {}
     for pr in net.priors:
-        if additive(pr.path):  # a placement [m]: uniform about its nominal
-            lo = pr.nominal + spread * (pr.lower - pr.nominal)
-            hi = pr.nominal + spread * (pr.upper - pr.nominal)
-            out[pr.path] = float(rng.uniform(lo, hi))
-            continue
-        lo = math.log(pr.nominal) + spread * (math.log(pr.lower) - math.log(pr.nominal))
-        hi = math.log(pr.nominal) + spread * (math.log(pr.upper) - math.log(pr.nominal))
-        out[pr.path] = float(math.exp(rng.uniform(lo, hi)))
+        v = float(rng.uniform(*pr.span(spread)))  # a placement uniform in m, a scale in log
+        out[pr.path] = v if pr.additive else float(math.exp(v))
     return out
 
 
