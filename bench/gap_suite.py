@@ -43,6 +43,7 @@ GAP = [sys.executable, '-m', 'phrii_sim_node.cli.gap']
 KEEP: Path | None = None  # --keep: sessions kept here and re-used by later runs
 JOBS = 1
 MODEL: list[str] = []  # --model: the analysis network (default: the shipped one)
+ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
 
 
@@ -69,6 +70,10 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
             (kept / 'TRUTH.yaml').write_text(hidden)
     t0 = time.perf_counter()
     run = [*GAP, 'run', '--measured', str(bag), '--out', str(out), '--no-sensitivity']
+    if ANATOMY_SD is not None:  # what the experimenter measured on this hand
+        anat = tmp / f'{name}_ANATOMY.yaml'
+        anat.write_text(anatomy_of(hidden, *ANATOMY_SD))
+        run += ['--anatomy', str(anat)]
     proc = subprocess.run(
         [*run, '--jobs', str(JOBS), *MODEL], capture_output=True, text=True, check=False
     )
@@ -131,6 +136,22 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
         ],
         'free_priors': rep.get('free_priors'),
     }
+
+
+def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
+    """The measured anatomy of a session's truth (the subject's network, its hand scale
+    and centres with seeded measurement error: what ``synth --anatomy`` writes)."""
+    from phrii_sim_node.core.network import parse_network
+    from phrii_sim_node.gap.synth import measured_anatomy
+    from phrii_sim_node.gap.truth.subject import subject_doc
+    from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
+
+    t = load_yaml(truth_text)
+    doc = load_yaml(Path(t['model_config']).read_text())
+    subj = t.get('subject')
+    net = parse_network(subject_doc(doc, subj) if subj else doc)
+    scale = float(subj['hand_size']) if subj else 1.0
+    return dump_yaml(measured_anatomy(net, scale, int(t['seed']), sd_centre_m, sd_scale).as_dict())
 
 
 def rescore(paths: list[str]) -> int:
@@ -216,6 +237,13 @@ def main() -> int:
     ap.add_argument('--jobs', type=int, default=1, help='--jobs of each run')
     ap.add_argument('--rescore', nargs='+', help='re-apply the rule to these suite JSONs')
     ap.add_argument('--model', help='analysis network YAML (default: the shipped one)')
+    ap.add_argument(
+        '--anatomy-sd',
+        type=float,
+        nargs=2,
+        metavar=('CENTRE_M', 'SCALE'),
+        help="run each session with the subject's measured anatomy, measured with this error",
+    )
     ap.add_argument('--engine', choices=('core', 'winkler'), help='one kind of truth only')
     ap.add_argument(
         '--hide',
@@ -227,7 +255,8 @@ def main() -> int:
     args = ap.parse_args()
     if args.rescore:
         return rescore(args.rescore)
-    global KEEP, JOBS, MODEL, PARAM
+    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD
+    ANATOMY_SD = tuple(args.anatomy_sd) if args.anatomy_sd else None
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs
     MODEL = ['--model', str(Path(args.model).resolve())] if args.model else []

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -62,6 +64,17 @@ def synth_and_run(
     rep['_hidden'] = hidden
     rep['_bag'] = str(bag)
     return rep
+
+
+def contract_errors(report: Path | str) -> str:
+    """The shared gap-report checker's output on a report.json ('' when it passes)."""
+    from conftest import CONTRACTS
+
+    checker = CONTRACTS / 'check_gap_report.py'
+    out = subprocess.run(
+        [sys.executable, str(checker), str(report)], capture_output=True, text=True, check=False
+    )
+    return '' if out.returncode == 0 and out.stdout.strip() == 'ok' else out.stdout + out.stderr
 
 
 def named(rep: dict[str, Any]) -> list[str]:

@@ -12,19 +12,16 @@ tmp_path; TRUTH.yaml is deleted before every run.
 from __future__ import annotations
 
 import csv
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import CONTRACTS
 from phrii_sim_node.cli import gap as cli
 from phrii_sim_node.gap.synth import protocol_named
 from phrii_sim_node.io.config import load_network
 from phrii_sim_node.io.yamlio import dump_yaml
 
-from .conftest import named, run, synth
+from .conftest import contract_errors, named, run, synth
 
 STIFF, COCON = 'tissue_strain_stiffening', 'co_contraction_thickening'
 TRUTH = [f'--param={STIFF}.onset_strain=0.2', f'--param={STIFF}.ratio=4']
@@ -93,17 +90,7 @@ def test_reported_ambiguous_not_guessed(case: dict[str, Any]) -> None:
 
 
 def test_ambiguous_report_passes_contract(case: dict[str, Any]) -> None:
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(CONTRACTS / 'check_gap_report.py'),
-            str(Path(case['first']['_out']) / 'report.json'),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert out.returncode == 0 and out.stdout.strip() == 'ok', out.stdout
+    assert contract_errors(Path(case['first']['_out']) / 'report.json') == ''
 
 
 def test_deciding_experiment_proposed(case: dict[str, Any]) -> None:

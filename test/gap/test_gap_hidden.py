@@ -6,22 +6,18 @@ read it."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import CONTRACTS
 from phrii_sim_node.core import estimator
 from phrii_sim_node.io import session
 from phrii_sim_node.io.config import load_network
 
-from .conftest import synth_and_run
+from .conftest import contract_errors, synth_and_run
 
 REPO = Path(__file__).resolve().parents[2]
-CHECKER = CONTRACTS / 'check_gap_report.py'
 
 
 @pytest.fixture(scope='module')
@@ -52,13 +48,7 @@ def test_stiffening_named_and_gap_halved(stiffening: dict[str, Any]) -> None:
 
 
 def test_report_passes_contract(stiffening: dict[str, Any]) -> None:
-    out = subprocess.run(
-        [sys.executable, str(CHECKER), str(Path(stiffening['_out']) / 'report.json')],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert out.returncode == 0 and out.stdout.strip() == 'ok', out.stdout
+    assert contract_errors(Path(stiffening['_out']) / 'report.json') == ''
 
 
 def test_augmented_config_loads_and_tracks_better(stiffening: dict[str, Any]) -> None:

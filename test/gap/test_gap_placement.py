@@ -5,17 +5,14 @@ model's own synth (SYNTHETIC, in tmp_path) the fitted placement is the truth's."
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from conftest import CONTRACTS
 from phrii_sim_node.cli import gap as cli
 from phrii_sim_node.io.config import default_model_config
 from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
 
-from .conftest import run
+from .conftest import contract_errors, run
 
 PATH = 'attachments.phalanx_plate.shift_m'
 
@@ -43,10 +40,4 @@ def test_a_declared_placement_is_fitted_and_reported(tmp_path: Path) -> None:
     assert place['range'] == [-0.005, 0.005]
     assert place['fitted'] == pytest.approx(drawn, abs=0.0005)  # m
     assert rep['selected'] == []
-    out = subprocess.run(
-        [sys.executable, str(CONTRACTS / 'check_gap_report.py'), rep['_out'] + '/report.json'],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert out.returncode == 0 and out.stdout.strip() == 'ok', out.stdout
+    assert contract_errors(rep['_out'] + '/report.json') == ''

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.anatomy import centres, personalise
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.model import compile_model
 from ..core.network import Network, parse_network
@@ -34,6 +35,7 @@ from ..gap.runner import Runner
 from ..gap.synth import (
     SynthOptions,
     draw_effect,
+    measured_anatomy,
     protocol_named,
     subject_of,
     synthesize,
@@ -42,9 +44,9 @@ from ..gap.synth import (
 )
 from ..gap.truth.subject import draw_subject, subject_doc
 from ..gap.workflow import Options, analyse
-from ..io.config import default_model_config, load_network
+from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
-from ..io.yamlio import check_writable_dir, load_yaml
+from ..io.yamlio import check_writable_dir, dump_yaml, load_yaml, write_text_atomic
 
 
 def load_sessions(net: Network, bags: Sequence[str]) -> list[Session]:
@@ -65,6 +67,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     check_writable_dir(args.out)  # before the fit, not after it
     config = Path(args.model) if args.model else default_model_config()
     net = load_network(config)
+    subject = None
+    if args.anatomy:
+        anat = load_anatomy(args.anatomy)
+        try:
+            subject = personalise(net, anat)
+        except ConfigError as err:
+            msg = f'anatomy file {args.anatomy}: {err}'
+            raise ConfigError(msg) from err
+        extra_an = {
+            'file': str(args.anatomy),
+            **anat.as_dict(),
+            'network_centres_m': centres(net),
+        }
+        net = subject
     if args.pick is not None and args.pick not in catalogue.names():
         msg = f'--pick {args.pick}: not a catalogue effect ({", ".join(catalogue.names())})'
         raise ConfigError(msg)
@@ -73,7 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         net, sessions, Options(jobs=args.jobs, pick=args.pick, sensitivity=not args.no_sensitivity)
     )
     files: dict[str, str] = {}
-    extra: dict[str, Any] = {}
+    extra: dict[str, Any] = {'anatomy': extra_an} if subject is not None else {}
     if res.ambiguous and res.selected[-1:] != [args.pick]:
         nxt = decide(net, sessions, res)
         extra['next_experiment'] = nxt.summary
@@ -82,7 +98,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     aug = None
     aug_name = None
     if res.selected:
-        aug = augmented_doc(config, res, f'phrii-gap fit on {", ".join(args.measured)}')
+        aug = augmented_doc(config, res, f'phrii-gap fit on {", ".join(args.measured)}', subject)
         aug_name = 'augmented_model.yaml'
     extra['run_time_s'] = time.perf_counter() - t0
     rep = build_report(net, sessions, res, str(config), aug_name, extra)
@@ -150,6 +166,11 @@ def cmd_synth(args: argparse.Namespace) -> int:
     if subj is not None:
         doc = subject_doc(doc, subj)
         net = parse_network(doc)
+    # measured before the session is written: a bad --anatomy-sd writes nothing
+    anat = None
+    if args.anatomy:
+        scale = float(subj['hand_size']) if subj is not None else 1.0
+        anat = measured_anatomy(net, scale, args.seed, *args.anatomy_sd).as_dict()
     protocol = protocol_named(args.protocol)
     opts = SynthOptions(
         torque_rate_hz=args.torque_rate,
@@ -187,7 +208,10 @@ def cmd_synth(args: argparse.Namespace) -> int:
         os.replace(tmp / 'bag', out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f'wrote {out} ({protocol.duration:.1f} s session) and {args.truth}')
+    if anat is not None:
+        write_text_atomic(Path(args.anatomy), dump_yaml(anat))
+    also = f' and {args.anatomy}' if args.anatomy else ''
+    print(f'wrote {out} ({protocol.duration:.1f} s session), {args.truth}{also}')
     return 0
 
 
@@ -238,6 +262,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument('--pick', help='effect to select when the result is ambiguous')
     r.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))
     r.add_argument('--no-sensitivity', action='store_true', help='skip the widened-prior refits')
+    r.add_argument(
+        '--anatomy',
+        help="the subject's measured anatomy (hand scale, plate and strap centres; "
+        'docs/gap.md): the analysis model becomes that subject',
+    )
     r.set_defaults(func=cmd_run)
     s = sub.add_parser('synth', help='write a synthetic session with hidden effects')
     s.add_argument(
@@ -274,6 +303,17 @@ def parser() -> argparse.ArgumentParser:
         help='truth physics: the model core, or plates on a Winkler foundation',
     )
     s.add_argument('--mocap-rate', type=float, default=100.0, help='[Hz]')
+    s.add_argument(
+        '--anatomy', help="also write the subject's measured anatomy here (for run --anatomy)"
+    )
+    s.add_argument(
+        '--anatomy-sd',
+        type=float,
+        nargs=2,
+        default=(0.0005, 0.01),
+        metavar=('CENTRE_M', 'SCALE'),
+        help='measurement error (sd) of the centres [m] and of the hand scale [1]',
+    )
     s.add_argument(
         '--noise-rotation', type=float, default=SynthOptions.rotation_noise_rad, help='[rad]'
     )

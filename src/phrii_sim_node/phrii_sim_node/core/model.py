@@ -586,6 +586,18 @@ def _tangential_chain(net: Network, s: Site, scale: object) -> tuple[PiecewiseLi
 # ------------------------------------------------------------------ kinematics
 
 
+def reference_bone_poses(net: Network) -> tuple[FloatArray, FloatArray, dict[str, int]]:
+    """World rotation (B, d, d) and origin (B, d) of each bone in the reference
+    configuration (the default angles), and each bone's index by name."""
+    dim = net.dimension
+    bidx = {b.name: i for i, b in enumerate(net.bones)}
+    parent = tuple(-1 if b.parent is None else bidx[b.parent] for b in net.bones)
+    origin = np.array([b.joint_origin_m for b in net.bones], dtype=float).reshape(-1, dim)
+    axis = tuple(b.axis for b in net.bones)
+    R, o = _bone_poses(dim, parent, origin, axis, np.array([b.angle_rad for b in net.bones]))
+    return R, o, bidx
+
+
 def _bone_poses(
     dim: int,
     parent: tuple[int, ...],

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.anatomy import write_geometry
 from ..core.network import Network
 from ..io.yamlio import dump_yaml, load_yaml, write_text_atomic
 from . import catalogue
@@ -236,11 +237,16 @@ def _model_form(res: Result, sessions: list[Session]) -> dict[str, Any]:
     }
 
 
-def augmented_doc(config_path: str | Path, res: Result, source: str) -> dict[str, Any]:
+def augmented_doc(
+    config_path: str | Path, res: Result, source: str, subject: Network | None = None
+) -> dict[str, Any]:
     """The baseline YAML document with the selected effects on (fitted parameters and
-    intervals) and the baseline's re-fitted multipliers baked into its values."""
+    intervals) and the baseline's re-fitted multipliers baked into its values; with
+    ``subject`` (a personalised network), that subject's geometry."""
     doc = load_yaml(Path(config_path).read_text())
     out = copy.deepcopy(doc)
+    if subject is not None:
+        out = write_geometry(out, subject)
     final = res.final
     fr = param_report(final)
     for path, v in final.prior_values().items():
@@ -455,6 +461,23 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
         ]
     else:
         lines += ['The widened-prior check was not run.', '']
+    an = rep.get('anatomy')
+    if an:
+        lines += [
+            '## The subject (measured anatomy)',
+            '',
+            f'From `{an["file"]}`{" (SYNTHETIC)" if an.get("synthetic") else ""}: hand scale '
+            f'{an["hand_scale"]:.3f} (sd {an["sd"]["hand_scale"]:g}); the network is this '
+            "subject's, not the shipped hand. Centres along each bone [mm] (sd "
+            f'{1e3 * an["sd"]["centre_m"]:g} mm):',
+            '',
+            '| group | network | measured |',
+            '|---|---|---|',
+        ]
+        for g, c in an['network_centres_m'].items():
+            m = an['centres_m'].get(g)
+            lines.append(f'| {g} | {1e3 * c:.1f} | {"-" if m is None else f"{1e3 * m:.1f}"} |')
+        lines.append('')
     lines += [
         '## Priors (re-fitted within these ranges)',
         '',

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.anatomy import Anatomy, centres
 from ..core.errors import ConfigError
 from ..core.model import compile_model
 from ..core.network import EFFECTS, Network
@@ -147,6 +148,28 @@ def _jitter(rng: np.random.Generator, n: int, dt: float, tau: float, sd: float) 
         acc = a * acc + w[i]
         out[i] = acc
     return out
+
+
+def measured_anatomy(
+    truth: Network, hand_scale: float, seed: int, sd_centre_m: float, sd_scale: float
+) -> Anatomy:
+    """What an experimenter would measure on a synthetic subject: the hand scale and the
+    groups' centres of its truth network, each with a Gaussian measurement error of the
+    given sd, drawn from a stream of its own (``seed``: the session's; the session does
+    not change)."""
+    sds = (sd_centre_m, sd_scale)
+    if not all(math.isfinite(v) and v >= 0 for v in sds):
+        msg = f'anatomy measurement sd {sd_centre_m} m, {sd_scale}: expected finite numbers >= 0'
+        raise ConfigError(msg)
+    rng = np.random.default_rng([seed, 5])
+    return Anatomy(
+        hand_scale * (1.0 + sd_scale * float(rng.standard_normal())),
+        {g: c + sd_centre_m * float(rng.standard_normal()) for g, c in centres(truth).items()},
+        sd_scale,
+        sd_centre_m,
+        synthetic=True,
+        note="SYNTHETIC: the synthetic subject's geometry plus measurement error (phrii-gap synth)",
+    )
 
 
 def truth_of(net: Network, path: Path) -> tuple[dict[str, dict[str, float]], dict[str, float]]:

@@ -8,12 +8,16 @@ source tree's ``config/``.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
+from ..core.anatomy import Anatomy, parse_anatomy
 from ..core.errors import ConfigError
 from ..core.network import Network, parse_network
 from .yamlio import read_yaml
 
+T = TypeVar('T')
 PACKAGE = 'phrii_sim_node'
 SOURCE_CONFIG = Path(__file__).resolve().parents[4] / 'config'
 
@@ -52,12 +56,22 @@ def default_model_config() -> Path:
     return find_config('maestro_index.yaml')
 
 
+def _load(path: str | Path, what: str, prefix: str, parse: Callable[[Any], T]) -> T:
+    """A YAML file read and validated by ``parse``; its errors name the file."""
+    p = Path(path)
+    doc = read_yaml(p, what)
+    try:
+        return parse(doc)
+    except ConfigError as err:
+        msg = f'{prefix}{p}: {err}'
+        raise ConfigError(msg) from err
+
+
 def load_network(path: str | Path) -> Network:
     """Read and validate a network YAML file (see config/maestro_index.yaml)."""
-    p = Path(path)
-    doc = read_yaml(p, 'Model config')
-    try:
-        return parse_network(doc)
-    except ConfigError as err:
-        msg = f'{p}: {err}'
-        raise ConfigError(msg) from err
+    return _load(path, 'Model config', '', parse_network)
+
+
+def load_anatomy(path: str | Path) -> Anatomy:
+    """Read and validate a subject's measured anatomy (see :mod:`..core.anatomy`)."""
+    return _load(path, 'Anatomy file', 'anatomy file ', parse_anatomy)
