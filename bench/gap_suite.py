@@ -187,6 +187,7 @@ def rescore(paths: list[str]) -> int:
             k.discrepancy_scale, k.inclusion = c['discrepancy_scale'], c['bootstrap_inclusion']
             k.misfit_p, k.at_bound = c.get('misfit_p', 0.0), c['at_bound']
             k.open_profile = c['open_profile']
+            k.stats = c.get('chi2_statistics') or {}
             cands.append(k)
         cands.sort(key=lambda c: -c.evidence)
         apply_gates(cands)

@@ -178,3 +178,35 @@ def test_measured_anatomy_is_the_truth_geometry_plus_its_error() -> None:
     )
     with pytest.raises(ConfigError, match='expected finite numbers >= 0'):
         measured_anatomy(truth, 1.0, 7, -0.001, 0.01)
+
+
+def test_unmeasured_priors_join_the_network_ones(net: Network) -> None:
+    doc = {
+        'hand_scale': 1.0,
+        'priors': {
+            'tissue_thickness': {
+                'path': 'sites.*.thickness_scale',
+                'lower': 0.7,
+                'upper': 1.4,
+                'source': 'not measured',
+            }
+        },
+    }
+    a = parse_anatomy(doc)
+    assert a.priors[0].nominal == 1.0 and parse_anatomy(a.as_dict()) == a
+    p = personalise(net, a)
+    assert [q.name for q in p.priors] == [q.name for q in net.priors] + ['tissue_thickness']
+    with pytest.raises(ConfigError, match=r'priors\.tissue_thickness: missing "path"'):
+        parse_anatomy({'priors': {'tissue_thickness': {'lower': 0.7, 'upper': 1.4}}})
+    wrong = {'priors': {'t': {'path': 'sites.*.thickness', 'lower': 0.7, 'upper': 1.4}}}
+    with pytest.raises(
+        ConfigError, match=r'priors: unknown parameter override "sites\.\*\.thickness"'
+    ):
+        personalise(net, parse_anatomy(wrong))
+    same = {
+        'priors': {
+            'strap_stiffness': {'path': 'sites.*.thickness_scale', 'lower': 0.7, 'upper': 1.4}
+        }
+    }
+    with pytest.raises(ConfigError, match=r"\['strap_stiffness'\] already priors of the network"):
+        personalise(net, parse_anatomy(same))

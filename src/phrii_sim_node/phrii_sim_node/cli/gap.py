@@ -233,6 +233,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         args.mocap_rate,
         effects=args.effect,
     )
+    if args.anatomy_sd and not args.subjects:
+        msg = '--anatomy-sd needs --subjects (the shipped hand has no measured anatomy)'
+        raise ConfigError(msg)
     if args.subjects:
         rep['other_subjects'] = subject_power(
             net,
@@ -246,6 +249,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             effects=args.effect,
             engine=args.engine,
             rivals=args.rivals,
+            anatomy_sd=tuple(args.anatomy_sd) if args.anatomy_sd else None,
         )
     text = write_power(rep, Path(args.out) if args.out else None)
     print(text, end='')
@@ -356,6 +360,14 @@ def parser() -> argparse.ArgumentParser:
         action='store_true',
         help='with --subjects: fit every other effect too; a hand where a rival explains '
         'as much does not count (the effect would be confused with it)',
+    )
+    p.add_argument(
+        '--anatomy-sd',
+        type=float,
+        nargs=2,
+        metavar=('CENTRE_M', 'SCALE'),
+        help='with --subjects: analyse each hand as run --anatomy would, its anatomy '
+        'measured with this error',
     )
     p.add_argument('--out', help='directory for power.json and power.md')
     p.set_defaults(func=cmd_plan)

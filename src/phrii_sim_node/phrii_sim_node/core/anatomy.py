@@ -16,6 +16,10 @@ shapes are not measured here: they stay the network's (and its priors').
   (the palmar side). The group's nodes are moved along that axis so that their mean
   lands there, after scaling. :func:`centres` gives the network's own values.
 - ``sd`` states the measurement's standard deviations (reported, not fitted).
+- ``priors`` (the config's form) are what was *not* measured on this subject, fitted
+  within their ranges beside the network's own priors: on another hand the ordinary
+  variation of tissue thickness or linkage compliance is otherwise taken up by the
+  catalogue's effects (a second effect named after the first: docs/gap.md).
 """
 
 from __future__ import annotations
@@ -27,10 +31,10 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
-from .model import reference_bone_poses
-from .network import Network
+from .model import compile_model, reference_bone_poses
+from .network import Network, Prior, parse_priors
 
-KEYS = {'hand_scale', 'centres_m', 'sd', 'synthetic', 'note'}
+KEYS = {'hand_scale', 'centres_m', 'sd', 'priors', 'synthetic', 'note'}
 SD_KEYS = {'hand_scale', 'centre_m'}
 
 
@@ -42,6 +46,7 @@ class Anatomy:
     sd_centre_m: float = 0.0
     synthetic: bool = False
     note: str = ''
+    priors: tuple[Prior, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """The file's form (``parse_anatomy(a.as_dict()) == a``)."""
@@ -50,6 +55,17 @@ class Anatomy:
             'centres_m': dict(self.centres_m),
             'sd': {'hand_scale': self.sd_hand_scale, 'centre_m': self.sd_centre_m},
         }
+        if self.priors:
+            out['priors'] = {
+                p.name: {
+                    'path': p.path,
+                    'nominal': p.nominal,
+                    'lower': p.lower,
+                    'upper': p.upper,
+                    'source': p.source,
+                }
+                for p in self.priors
+            }
         if self.synthetic:
             out['synthetic'] = True
         if self.note:
@@ -94,6 +110,7 @@ def parse_anatomy(doc: Any) -> Anatomy:
         _number(sd.get('centre_m', 0.0), 'sd.centre_m', 0.0, 0.05),
         bool(doc.get('synthetic', False)),
         str(doc.get('note', '')),
+        parse_priors(doc.get('priors', {})),
     )
 
 
@@ -135,6 +152,10 @@ def personalise(net: Network, anat: Anatomy) -> Network:
     if unknown:
         msg = f'centres_m: unknown group(s) {unknown} (this network has: {sorted(known)})'
         raise ConfigError(msg)
+    clash = sorted({p.name for p in anat.priors} & {p.name for p in net.priors})
+    if clash:
+        msg = f'priors: {clash} already priors of the network'
+        raise ConfigError(msg)
     s = anat.hand_scale
     bones = tuple(
         replace(b, joint_origin_m=tuple(s * v for v in b.joint_origin_m)) for b in net.bones
@@ -152,10 +173,17 @@ def personalise(net: Network, anat: Anatomy) -> Network:
         along = R[bidx[bone]][:, 0]
         for n in members:
             nodes[n] = nodes[n] + (c - now[name]) * along
-    return replace(
+    out = replace(
         scaled,
         nodes=tuple(replace(n, position_m=tuple(map(float, nodes[n.name]))) for n in net.nodes),
+        priors=(*net.priors, *anat.priors),
     )
+    try:  # every prior path is one the model knows (the error lists them)
+        compile_model(out, {p.path: p.nominal for p in anat.priors})
+    except ConfigError as err:
+        msg = f'priors: {err}'
+        raise ConfigError(msg) from None
+    return out
 
 
 def write_geometry(doc: dict[str, Any], net: Network) -> dict[str, Any]:

@@ -604,20 +604,7 @@ def parse_network(doc: Any) -> Network:
     for name in EFFECTS:
         effects.setdefault(name, Effect(name, False, {p: v[0] for p, v in EFFECTS[name].items()}))
 
-    priors = []
-    for name, pr in _mapping(doc.get('priors', {}) or {}, 'priors').items():
-        w = f'priors.{name}'
-        pr = _mapping(pr, w)
-        _check_keys(pr, {'path', 'nominal', 'lower', 'upper', 'source'}, w)
-        path = str(_need(pr, 'path', w))
-        # a placement (an added shift in m) is 0 as written, a scale 1
-        nominal = _num(pr.get('nominal', 0.0 if additive(path) else 1.0), f'{w}.nominal')
-        lo = _num(_need(pr, 'lower', w), f'{w}.lower')
-        hi = _num(_need(pr, 'upper', w), f'{w}.upper')
-        if not lo <= nominal <= hi:
-            msg = f'{w}: nominal {nominal} outside [{lo}, {hi}]'
-            raise ConfigError(msg)
-        priors.append(Prior(name, path, nominal, lo, hi, str(pr.get('source', ''))))
+    priors = parse_priors(doc.get('priors', {}))
 
     net = Network(
         name=str(doc.get('name', 'network')),
@@ -633,10 +620,29 @@ def parse_network(doc: Any) -> Network:
         moments=tuple(moments),
         forces=tuple(forces),
         effects=effects,
-        priors=tuple(priors),
+        priors=priors,
         slip_viscosity_n_s_per_m=_num(
             doc.get('slip_viscosity_n_s_per_m', 2.0), 'slip_viscosity_n_s_per_m', 0.0, open_lo=True
         ),
         description=str(doc.get('description', '')),
     )
     return net
+
+
+def parse_priors(v: Any, where: str = 'priors') -> tuple[Prior, ...]:
+    """A ``priors:`` mapping (name: path, nominal, lower, upper, source)."""
+    out = []
+    for name, pr in _mapping(v or {}, where).items():
+        w = f'{where}.{name}'
+        pr = _mapping(pr, w)
+        _check_keys(pr, {'path', 'nominal', 'lower', 'upper', 'source'}, w)
+        path = str(_need(pr, 'path', w))
+        # a placement (an added shift in m) is 0 as written, a scale 1
+        nominal = _num(pr.get('nominal', 0.0 if additive(path) else 1.0), f'{w}.nominal')
+        lo = _num(_need(pr, 'lower', w), f'{w}.lower')
+        hi = _num(_need(pr, 'upper', w), f'{w}.upper')
+        if not lo <= nominal <= hi:
+            msg = f'{w}: nominal {nominal} outside [{lo}, {hi}]'
+            raise ConfigError(msg)
+        out.append(Prior(name, path, nominal, lo, hi, str(pr.get('source', ''))))
+    return tuple(out)

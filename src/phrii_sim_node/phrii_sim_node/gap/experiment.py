@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.anatomy import personalise
 from ..core.errors import SolverError
 from ..core.model import compile_model
 from ..core.network import Network
@@ -30,6 +31,7 @@ from . import discrepancy as disc
 from .data import Relative, make_points, model_times
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
 from .runner import Runner, turned_over
+from .synth import measured_anatomy
 from .truth.subject import draw_subject, subject_doc, subject_network
 from .truth.winkler import WinklerTruth
 from .workflow import BIC_MARGIN, SHARE, Result, fit_variant
@@ -261,6 +263,7 @@ def subject_power(
     seed: int = 0,
     engine: str = 'core',
     rivals: bool = False,
+    anatomy_sd: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Power on other subjects: per effect and magnitude, on ``subjects`` hands drawn as
     ``synth --subject`` draws them (:mod:`.truth.subject`, ``doc`` the analysis network's
@@ -278,16 +281,30 @@ def subject_power(
     (Box-Hill's question: not only is it seen, but is it told apart): a hand on which a
     rival explains at least as much and would itself pass the share gate is a hand where
     the effect would be confused with it, and it does not count as detectable there
-    (``confused_with``, per hand, the rival or None)."""
+    (``confused_with``, per hand, the rival or None).
+
+    With ``anatomy_sd`` (centre [m], hand scale) each hand is analysed as ``run
+    --anatomy`` would analyse it: by the network personalised to its anatomy, measured
+    with that error (:func:`.synth.measured_anatomy`)."""
     s = design_points(net, protocol, np.array([noise_rot, noise_pos, noise_pos]), rate)
     hands = []
     docs = []
+    models: list[tuple[Network, Session]] = []  # the analysis network of each hand
     for k in range(subjects):
         subj = draw_subject(np.random.default_rng(seed + k))
         hands.append(subject_network(doc, subj))
         docs.append(subject_doc(doc, subj))
+        if anatomy_sd is None:
+            models.append((net, s))
+            continue
+        anat = measured_anatomy(hands[-1], float(subj['hand_size']), seed + k, *anatomy_sd)
+        own = personalise(net, anat)
+        runner = Runner(s.points, ses.schedule(protocol), compile_model(own))
+        models.append((own, Session(s.points, runner)))
     truth_at = _winkler_points(s, protocol) if engine == 'winkler' else None
     out: dict[str, Any] = {'subjects': subjects, 'seed': seed, 'engine': engine, 'effects': {}}
+    if anatomy_sd is not None:
+        out['anatomy_sd'] = {'centre_m': anatomy_sd[0], 'hand_scale': anatomy_sd[1]}
     for e in effects or catalogue.names():
         mag = catalogue.MAGNITUDE[e]
         rows: list[dict[str, Any]] = []
@@ -297,7 +314,7 @@ def subject_power(
             evid: list[float] = []
             over: list[bool] = []
             confused: list[str | None] = []
-            for hand, hand_doc in zip(hands, docs, strict=True):
+            for hand, hand_doc, (an_net, an_s) in zip(hands, docs, models, strict=True):
                 params = {**mag.fixed, mag.param: value}
                 y: FloatArray | None = None
                 base: Fit | None = None
@@ -312,10 +329,10 @@ def subject_power(
                 # a plate turned over is no session: the attachment came off this hand
                 over.append(y is not None and turned_over(y) is not None)
                 if y is not None and not over[-1]:
-                    sess = [Session(replace(s.points, y=y), s.runner)]
+                    sess = [Session(replace(an_s.points, y=y), an_s.runner)]
                     try:
-                        base = fit_variant(net, sess, (), {}, None, 40, tight=True)
-                        f = fit_variant(net, sess, (e,), base.values, e, 12)
+                        base = fit_variant(an_net, sess, (), {}, None, 40, tight=True)
+                        f = fit_variant(an_net, sess, (e,), base.values, e, 12)
                     except SolverError:
                         base = f = None
                 if base is None or f is None:
@@ -331,7 +348,9 @@ def subject_power(
                 phi = disc.dispersion(base.chi2 - drop + dof, base.n_res, base.k)
                 shares.append(float(drop / max(base.chi2, 1e-12)))
                 evid.append(float(drop / phi - (f.k - base.k) * math.log(f.n_res)))
-                confused.append(_confused_with(net, sess, base, e, shares[-1]) if rivals else None)
+                confused.append(
+                    _confused_with(an_net, sess, base, e, shares[-1]) if rivals else None
+                )
             ok = [
                 sh >= SHARE and ev > BIC_MARGIN and cw is None
                 for sh, ev, cw in zip(shares, evid, confused, strict=True)
@@ -424,6 +443,13 @@ def write_power(rep: dict[str, Any], outdir: Path | None) -> str:
         lines.append(
             f'On other hands ({other["subjects"]} drawn as synth --subject draws them'
             + (', on Winkler foundations' if other.get('engine') == 'winkler' else '')
+            + (
+                ', each analysed with its anatomy measured to '
+                f'{1e3 * other["anatomy_sd"]["centre_m"]:g} mm and '
+                f'{other["anatomy_sd"]["hand_scale"]:.0%}'
+                if other.get('anatomy_sd')
+                else ''
+            )
             + '; the '
             f'effect must explain >= 80% of the misfit on {SUBJECT_QUANTILE:.0%} of them):'
         )

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from ..core.anatomy import Anatomy, centres
 from ..core.errors import ConfigError
 from ..core.model import compile_model
-from ..core.network import EFFECTS, Network
+from ..core.network import EFFECTS, Network, Prior
 from ..io import session as ses
 from ..io.yamlio import dump_yaml, load_yaml, write_text_atomic
 from . import catalogue
@@ -150,13 +150,36 @@ def _jitter(rng: np.random.Generator, n: int, dt: float, tau: float, sd: float) 
     return out
 
 
+#: what an experimenter does not measure on a hand, declared beside the measured anatomy
+#: (round figures, one multiplier each: the truth's subjects vary each layer on its own,
+#: subcutaneous up to 0.6-1.5; docs/gap.md, "The subject's anatomy")
+UNMEASURED = (
+    Prior(
+        'tissue_thickness',
+        'sites.*.thickness_scale',
+        1.0,
+        0.7,
+        1.4,
+        'dorsal tissue thickness between adults, not measured (+-30-40%; docs/gap.md)',
+    ),
+    Prior(
+        'linkage_stiffness',
+        'bushings.*.stiffness_scale',
+        1.0,
+        0.7,
+        1.4,
+        'linkage and mount compliance, an estimate (+-40%)',
+    ),
+)
+
+
 def measured_anatomy(
     truth: Network, hand_scale: float, seed: int, sd_centre_m: float, sd_scale: float
 ) -> Anatomy:
     """What an experimenter would measure on a synthetic subject: the hand scale and the
     groups' centres of its truth network, each with a Gaussian measurement error of the
     given sd, drawn from a stream of its own (``seed``: the session's; the session does
-    not change)."""
+    not change), and what they would declare unmeasured (:data:`UNMEASURED`)."""
     sds = (sd_centre_m, sd_scale)
     if not all(math.isfinite(v) and v >= 0 for v in sds):
         msg = f'anatomy measurement sd {sd_centre_m} m, {sd_scale}: expected finite numbers >= 0'
@@ -169,6 +192,7 @@ def measured_anatomy(
         sd_centre_m,
         synthetic=True,
         note="SYNTHETIC: the synthetic subject's geometry plus measurement error (phrii-gap synth)",
+        priors=UNMEASURED,
     )
 
 

@@ -598,9 +598,12 @@ def apply_gates(cands: list[Candidate]) -> None:
             c.reasons.append(f'bootstrap inclusion {c.inclusion:.2f} < {INCLUSION:g}')
         if c.open_profile:
             c.reasons.append(f'open profile: {", ".join(c.open_profile)}')
-        if c.discrepancy_scale > 0.0:
+        if c.discrepancy_scale > 0.0 or still_misfits(c):
             # under model-form error every flexible candidate absorbs some misfit: the
-            # named one must explain most of it and lead the others clearly
+            # named one must explain most of it and lead the others clearly. So must one
+            # that itself still misfits, though too little for a discrepancy (rmse < 1.22):
+            # on another hand, its anatomy given, stiffening explained 58% of a null's
+            # misfit (seed 902, chi-square 307 -> 221 on 157 dof)
             if not share_ok(c.share, c.share_disc, c.heldout_evidence_disc):
                 c.reasons.append(
                     f'explains {c.share:.0%} of the misfit < {SHARE:.0%} (and not >= '
@@ -662,6 +665,14 @@ def rival_explanations(cands: list[Candidate]) -> list[str]:
         return []
     close = [c.effect for c in cands if c.only_short_of_lead]
     return close if len(close) >= 2 else []
+
+
+def still_misfits(c: Candidate) -> bool:
+    """The candidate's own chi-square is unlikely under the noise alone (p < GAP_P)."""
+    if 'chi2' not in c.stats:
+        return False
+    dof = max(c.stats['n_res'] - c.stats['k'], 1.0)
+    return bool(stats.chi2.sf(c.stats['chi2'], dof) < GAP_P)
 
 
 def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
