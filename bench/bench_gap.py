@@ -5,6 +5,8 @@ of another subject, nothing hidden; SYNTHETIC, in a temporary directory).
 
     .venv/bin/python bench/bench_gap.py [--jobs 2] [--only bundled|full] [--seed 12]
         [--bag PATH]  (a session already written, e.g. the full one kept for before/after)
+        [--anatomy FILE]  (run --anatomy: with --bag, that file; otherwise the full
+                           session's own, written by synth --anatomy)
 
 Also times the session read alone, and prints the load average around each run (the
 machine is shared: compare before/after only from the same, interleaved run).
@@ -58,7 +60,7 @@ def read_time(bag: Path) -> float:
     return time.perf_counter() - t0
 
 
-def bench(label: str, bag: Path, jobs: int) -> None:
+def bench(label: str, bag: Path, jobs: int, anatomy: Path | None = None) -> None:
     one, n, duration = warm_run(bag)
     read = read_time(bag)
     load0 = os.getloadavg()[0]
@@ -66,6 +68,7 @@ def bench(label: str, bag: Path, jobs: int) -> None:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         cmd = [*GAP, 'run', '--measured', str(bag), '--out', d, '--jobs', str(jobs)]
+        cmd += ['--anatomy', str(anatomy)] if anatomy else []
         subprocess.run(cmd, check=True, capture_output=True)
         total = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -88,9 +91,11 @@ def main() -> None:
     ap.add_argument('--only', choices=('bundled', 'full'))
     ap.add_argument('--seed', type=int, default=12, help='subject and noise of the full session')
     ap.add_argument('--bag', type=Path, help='bench this session bag (instead of writing one)')
+    ap.add_argument('--anatomy', nargs='?', const='own', help='run --anatomy (see above)')
     args = ap.parse_args()
     if args.bag is not None:
-        bench(f'session {args.bag}', args.bag, args.jobs)
+        anat = Path(args.anatomy) if args.anatomy not in (None, 'own') else None
+        bench(f'session {args.bag}', args.bag, args.jobs, anat)
         return
     if args.only != 'full':
         bench('bundled session', BAG, args.jobs)
@@ -100,9 +105,17 @@ def main() -> None:
             synth = [*GAP, 'synth', '--effect', 'none', '--engine', 'winkler', '--protocol']
             synth += ['full', '--subject', str(args.seed), '--seed', str(args.seed)]
             synth += ['--mocap-rate', '120', '--out', str(bag), '--truth', str(truth)]
+            anat = Path(d) / 'ANATOMY.yaml' if args.anatomy else None
+            synth += ['--anatomy', str(anat)] if anat else []
             subprocess.run(synth, check=True, capture_output=True)
             truth.unlink()
-            bench(f'full protocol, Winkler truth, subject {args.seed}', bag, args.jobs)
+            with_anat = ', its anatomy given' if anat else ''
+            bench(
+                f'full protocol, Winkler truth, subject {args.seed}{with_anat}',
+                bag,
+                args.jobs,
+                anat,
+            )
 
 
 if __name__ == '__main__':
