@@ -218,6 +218,25 @@ def test_rule_under_model_form_error() -> None:
     assert at_noise[0].qualifies and at_noise[1].qualifies  # the ambiguity rule decides
 
 
+def test_a_candidate_that_still_misfits_meets_the_share_gate() -> None:
+    """Too close to the noise for a discrepancy (scale 0), but its own chi-square still
+    unlikely under the noise (p < GAP_P): the share and lead gates apply (seed 902 on
+    another hand, anatomy given: stiffening 307 -> 221 on 157 dof, share 0.58). At a
+    chi-square the noise explains they do not."""
+    from phrii_sim_node.gap.workflow import GAP_P, SHARE, apply_gates, still_misfits
+    from scipy import stats
+
+    dof = 157.0
+    for chi2, expect in ((221.0, False), (170.0, True)):
+        c = _cand('a', 50.0, 0.58, 0.0)
+        c.stats = {'chi2': chi2, 'n_res': 168.0, 'k': 11.0}
+        assert still_misfits(c) == (stats.chi2.sf(chi2, dof) < GAP_P)
+        apply_gates([c])
+        assert c.qualifies == expect, c.reasons
+        if not expect:
+            assert 'of the misfit' in c.reasons[0] and SHARE > 0.58
+
+
 def test_two_explanations_short_only_of_the_lead_are_rivals() -> None:
     """Two candidates that each explain the misfit and pass every gate but the lead are
     rival explanations (ambiguous), not a model-form error; one alone, or a runner-up that
