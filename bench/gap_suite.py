@@ -144,10 +144,12 @@ def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
     from phrii_sim_node.core.network import parse_network
     from phrii_sim_node.gap.synth import measured_anatomy
     from phrii_sim_node.gap.truth.subject import subject_doc
+    from phrii_sim_node.io.config import default_model_config
     from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
 
     t = load_yaml(truth_text)
-    doc = load_yaml(Path(t['model_config']).read_text())
+    made_from = Path(t['model_config'])  # a kept session's may be gone: the shipped one
+    doc = load_yaml((made_from if made_from.is_file() else default_model_config()).read_text())
     subj = t.get('subject')
     net = parse_network(subject_doc(doc, subj) if subj else doc)
     scale = float(subj['hand_size']) if subj else 1.0
