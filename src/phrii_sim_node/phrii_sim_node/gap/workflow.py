@@ -637,15 +637,20 @@ def rivals_of(
     elasticity 2396 named, series compliance 703 passing all else; in the six suites no
     named effect had such a runner-up). A runner-up that still misfits is no complete
     explanation beside a best that fits within the noise (strap elasticity hidden, own
-    synth seed 3: strap 4485 at the noise, slip 242 short only of the lead)."""
-    at_noise = best.discrepancy_scale == 0.0
+    synth seed 3: strap 4485 at the noise, slip 242 short only of the lead; the ambiguous
+    test's two sessions: stiffening chi-square 372 on 331 dof, co-contraction 422, p 6e-4)."""
+
+    def misfits(c: Candidate) -> bool:
+        return c.discrepancy_scale > 0.0 or still_misfits(c)
+
+    at_noise = not misfits(best)
     return [
         c
         for c in cands
         if c is not best
         and not c.fit.failed
         and (
-            (c.only_short_of_lead and not (at_noise and c.discrepancy_scale > 0.0))
+            (c.only_short_of_lead and not (at_noise and misfits(c)))
             or (
                 c.evidence > BIC_MARGIN
                 and best.evidence - c.evidence < AMBIGUITY_BIC
