@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from phrii_sim_node.cli import gap as cli
 from phrii_sim_node.core.anatomy import centres
-from phrii_sim_node.io.config import load_anatomy, load_network
+from phrii_sim_node.io.config import default_model_config, load_anatomy, load_network
 
 from .conftest import contract_errors, named, run, synth
 
@@ -40,6 +40,24 @@ def test_the_subject_measured_anatomy_names_what_the_shipped_hand_cannot(
     aug = load_network(Path(rep['_out']) / 'augmented_model.yaml')
     for g, c in measured.centres_m.items():
         assert centres(aug)[g] == pytest.approx(c, abs=1e-12)
+    # what was not measured, as fitted, is baked into the subject's model, and its priors
+    # are listed there (the two sites sharing a YAML anchor scaled once each)
+    final = next(
+        c for c in rep['candidates'] if c['effect'] == 'strap_elasticity' and c['qualifies']
+    )
+    fitted = final['refitted_priors']
+    shipped_net = load_network(default_model_config())
+    for a, b in zip(aug.sites, shipped_net.sites, strict=True):
+        for la, lb in zip(a.normal_layers, b.normal_layers, strict=True):
+            f = (
+                fitted['sites.*.thickness_scale']
+                if shipped_net.materials[lb.material].tissue
+                else 1
+            )
+            assert la.thickness_m == pytest.approx(lb.thickness_m * f, rel=1e-12)
+    k = shipped_net.bushings[0].stiffness_n_per_m * fitted['bushings.*.stiffness_scale']
+    assert aug.bushings[0].stiffness_n_per_m == pytest.approx(k, rel=1e-12)
+    assert {p.name for p in aug.priors} >= {p.name for p in measured.priors}
     assert contract_errors(rep['_out'] + '/report.json') == ''
 
 

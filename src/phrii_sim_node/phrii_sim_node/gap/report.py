@@ -4,7 +4,6 @@ model config (a complete network YAML the live node loads)."""
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from pathlib import Path
@@ -15,7 +14,7 @@ from numpy.typing import NDArray
 
 from ..core.anatomy import write_geometry
 from ..core.network import Network
-from ..io.yamlio import dump_yaml, load_yaml, write_text_atomic
+from ..io.yamlio import dump_yaml, load_yaml, unshared, write_text_atomic
 from . import catalogue
 from .fit import Fit, Session, param_report
 from .runner import CHANNELS
@@ -244,9 +243,21 @@ def augmented_doc(
     intervals) and the baseline's re-fitted multipliers baked into its values; with
     ``subject`` (a personalised network), that subject's geometry."""
     doc = load_yaml(Path(config_path).read_text())
-    out = copy.deepcopy(doc)
+    out = unshared(doc)
     if subject is not None:
         out = write_geometry(out, subject)
+        # the anatomy's priors (what was not measured) are this model's too
+        known = {pr.get('path') for pr in (out.get('priors') or {}).values()}
+        out['priors'] = dict(out.get('priors') or {})
+        for pr in subject.priors:
+            if pr.path not in known:
+                out['priors'][pr.name] = {
+                    'path': pr.path,
+                    'nominal': pr.nominal,
+                    'lower': pr.lower,
+                    'upper': pr.upper,
+                    'source': pr.source,
+                }
     final = res.final
     fr = param_report(final)
     for path, v in final.prior_values().items():
@@ -262,6 +273,12 @@ def augmented_doc(
             for name, bu in out['bushings'].items():
                 if parts[1] in ('*', name):
                     bu['stiffness_n_per_m'] = float(bu['stiffness_n_per_m']) * v
+        elif parts[0] == 'sites':  # the tissue layers' thickness, as core.model scales it
+            for name, site in out['sites'].items():
+                if parts[1] in ('*', name):
+                    for lay in site['normal_layers']:
+                        if out['materials'][lay['material']].get('tissue', False):
+                            lay['thickness_m'] = float(lay['thickness_m']) * v
     for pr in out.get('priors', {}).values():
         fv = final.prior_values().get(pr['path'])
         if fv is not None:

@@ -131,3 +131,14 @@ def _try_writing(folder: Path) -> None:
 
 def dump_yaml(doc: Any) -> str:
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
+
+
+def unshared(v: Any) -> Any:
+    """A copy of a loaded document in which no two places share an object (YAML merge
+    keys share the values of ``<<: *anchor``; a deepcopy keeps them shared, so an edit in
+    place would land twice)."""
+    if isinstance(v, dict):
+        return {k: unshared(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [unshared(x) for x in v]
+    return v
