@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ...core.network import Network, parse_network
+from ...io.yamlio import unshared
 
 #: (low, high) multipliers, drawn log-uniformly; see docs/gap.md for the sources
 RANGES: dict[str, tuple[float, float]] = {
@@ -59,19 +60,9 @@ def draw_subject(rng: np.random.Generator, spread: float = 1.0) -> dict[str, Any
 _MOVES = {'metacarpal_plate': ('n1', 'n2'), 'phalanx_plate': ('n6', 'n7')}
 
 
-def _unshared(v: Any) -> Any:
-    """A copy in which no two places share an object (YAML merge keys share the layers of
-    sites written with ``<<: *anchor``; deepcopy would keep them shared and scale twice)."""
-    if isinstance(v, dict):
-        return {k: _unshared(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_unshared(x) for x in v]
-    return v
-
-
 def subject_doc(doc: dict[str, Any], subj: dict[str, Any]) -> dict[str, Any]:
     """The network document of a subject (``doc`` is not changed)."""
-    out: dict[str, Any] = _unshared(doc)
+    out: dict[str, Any] = unshared(doc)
     size = float(subj['hand_size'])
     site_node = {s['node']: name for name, s in out['sites'].items()}
     for name, node in out['nodes'].items():
