@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from phrii_sim_node.cli import gap as cli
 
 from .conftest import synth_and_run
@@ -138,3 +139,35 @@ def test_rivals_tell_a_detected_effect_from_a_confused_one() -> None:
     assert 'confused_with' not in alone
     assert told['confused_with'] == ['strap_elasticity'] and told['detectable_on'] == 0.0
     assert told['share'] == alone['share']
+
+
+def test_power_on_other_hands_with_their_anatomy() -> None:
+    """``plan --subjects --anatomy-sd``: each hand analysed by its own network, from its
+    anatomy measured with 0.5 mm and 1% error. On hand 2 strong co-contraction explains
+    79% of the shipped hand's misfit (below the share gate) and 99% of its own network's."""
+    from phrii_sim_node.gap.experiment import subject_power
+    from phrii_sim_node.gap.synth import protocol_named
+    from phrii_sim_node.gap.workflow import SHARE
+    from phrii_sim_node.io.config import default_model_config, load_network
+    from phrii_sim_node.io.yamlio import load_yaml
+
+    config = default_model_config()
+    net, doc = load_network(config), load_yaml(config.read_text())
+    effect = 'co_contraction_thickening'
+    args = (net, doc, protocol_named('tiny'), 0.002, 0.0002, 100.0, 1, 1, [effect])
+    shipped = subject_power(*args, seed=2)
+    own = subject_power(*args, seed=2, anatomy_sd=(0.0005, 0.01))
+    (s,) = shipped['effects'][effect]['levels']
+    (o,) = own['effects'][effect]['levels']
+    assert s['share'][0] < SHARE < 0.95 < o['share'][0]
+    assert s['detectable_on'] == 0.0 and o['detectable_on'] == 1.0
+    assert own['anatomy_sd'] == {'centre_m': 0.0005, 'hand_scale': 0.01}
+
+
+def test_plan_says_how_the_other_hands_were_analysed(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ['plan', '--protocol', 'tiny', '--effect', 'co_contraction_thickening']
+    assert cli.main([*argv, '--anatomy-sd', '0.0005', '0.01']) == 1
+    assert '--anatomy-sd needs --subjects' in capsys.readouterr().err
+    more = ['--subjects', '1', '--subject-levels', '1', '--anatomy-sd', '0.0005', '0.01']
+    assert cli.main([*argv, *more]) == 0
+    assert 'each analysed with its anatomy measured to 0.5 mm and 1%' in capsys.readouterr().out
