@@ -210,3 +210,19 @@ def test_unmeasured_priors_join_the_network_ones(net: Network) -> None:
     }
     with pytest.raises(ConfigError, match=r"\['strap_stiffness'\] already priors of the network"):
         personalise(net, parse_anatomy(same))
+
+
+def test_a_draw_of_the_measurement_error() -> None:
+    from phrii_sim_node.core.anatomy import perturbed
+
+    a = Anatomy(1.05, {'phalanx_plate': 0.026, 'metacarpal_plate': -0.04}, 0.01, 0.0005)
+    assert perturbed(Anatomy(1.05, dict(a.centres_m)), np.random.default_rng(1)) == Anatomy(
+        1.05, dict(a.centres_m)
+    )  # no stated error: no change
+    draws = [perturbed(a, np.random.default_rng(s)) for s in range(400)]
+    d = np.array([x.centres_m['phalanx_plate'] - 0.026 for x in draws])
+    e = np.array([x.centres_m['metacarpal_plate'] + 0.04 for x in draws])
+    assert d.std() == pytest.approx(0.0005, rel=0.15) and abs(np.corrcoef(d, e)[0, 1]) < 0.15
+    s = np.array([x.hand_scale / 1.05 - 1.0 for x in draws])
+    assert s.std() == pytest.approx(0.01, rel=0.15)
+    assert draws[0].priors == a.priors and draws[0].sd_centre_m == a.sd_centre_m

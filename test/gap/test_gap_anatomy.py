@@ -2,7 +2,8 @@
 hand from ``synth --subject``, its anatomy written by ``synth --anatomy`` with 0.5 mm and
 1% measurement error). On that hand, with strap elasticity hidden, the shipped hand's
 model cannot tell (model-form error); the subject's names the strap. The report states
-the anatomy, passes the contract checker, and the augmented config is the subject's."""
+the anatomy and whether the name holds with the anatomy off by its error, passes the
+contract checker, and the augmented config is the subject's."""
 
 from __future__ import annotations
 
@@ -27,8 +28,15 @@ def test_the_subject_measured_anatomy_names_what_the_shipped_hand_cannot(
     assert measured.hand_scale == pytest.approx(hidden['subject']['hand_size'], rel=0.05)
     shipped = run([bag], tmp_path / 'shipped')
     assert shipped['outcome'] == 'model_form_error' and named(shipped) == []
-    rep = run([bag], tmp_path / 'subject', ('--no-sensitivity', '--anatomy', str(anat)))
+    rep = run([bag], tmp_path / 'subject', ('--anatomy', str(anat)))  # sensitivity on
     assert named(rep) == ['strap_elasticity']
+    # the anatomy off by two draws of its error: refitted, and the name holds
+    sens = rep['anatomy']['sensitivity']
+    assert len(sens['draws']) == 2 and not sens['outcome_changes']
+    for d in sens['draws']:
+        strap = d['effects']['strap_elasticity']
+        assert strap['still_qualifies'] and strap['tempered_evidence'] > 10.0
+    assert rep['sensitivity_to_priors']['effects']['strap_elasticity']['still_qualifies']
     k = rep['selected'][0]['params']['stiffness_n_per_m']
     true_k = hidden['effects']['strap_elasticity']['stiffness_n_per_m']
     assert k == pytest.approx(true_k, rel=0.25)

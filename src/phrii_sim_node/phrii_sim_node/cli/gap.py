@@ -43,7 +43,7 @@ from ..gap.synth import (
     write_synthetic,
 )
 from ..gap.truth.subject import draw_subject, subject_doc
-from ..gap.workflow import Options, analyse
+from ..gap.workflow import Options, analyse, anatomy_sensitivity
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
 from ..io.yamlio import check_writable_dir, dump_yaml, load_yaml, write_text_atomic
@@ -89,7 +89,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         net, sessions, Options(jobs=args.jobs, pick=args.pick, sensitivity=not args.no_sensitivity)
     )
     files: dict[str, str] = {}
-    extra: dict[str, Any] = {'anatomy': extra_an} if subject is not None else {}
+    extra: dict[str, Any] = {}
+    if subject is not None:
+        if (
+            not args.no_sensitivity
+            and res.outcome != 'fits'
+            and (anat.sd_centre_m or anat.sd_hand_scale)
+        ):
+            extra_an['sensitivity'] = anatomy_sensitivity(
+                load_network(config), anat, sessions, res, Options(jobs=args.jobs)
+            )
+        extra['anatomy'] = extra_an
     if res.ambiguous and res.selected[-1:] != [args.pick]:
         nxt = decide(net, sessions, res)
         extra['next_experiment'] = nxt.summary

@@ -186,6 +186,19 @@ def personalise(net: Network, anat: Anatomy) -> Network:
     return out
 
 
+def perturbed(anat: Anatomy, rng: np.random.Generator) -> Anatomy:
+    """The anatomy with one draw of its stated measurement error (Gaussian, each centre
+    on its own)."""
+    return replace(
+        anat,
+        hand_scale=anat.hand_scale * (1.0 + anat.sd_hand_scale * float(rng.standard_normal())),
+        centres_m={
+            g: c + anat.sd_centre_m * float(rng.standard_normal())
+            for g, c in anat.centres_m.items()
+        },
+    )
+
+
 def write_geometry(doc: dict[str, Any], net: Network) -> dict[str, Any]:
     """``doc`` (a network document, not changed) with the node positions and joint
     origins of ``net``: a personalised network written as a config."""

@@ -387,6 +387,17 @@ def _plots(outdir: Path, sessions: list[Session], res: Result) -> list[str]:
     return files
 
 
+def _outcome(sens: dict[str, Any], same: str) -> str:
+    """A sensitivity check's verdict: its changes, or ``same``."""
+    if sens['outcome_changes']:
+        return 'the outcome changes: ' + '; '.join(sens['changes']) + '.'
+    return same
+
+
+def _sd(v: float, unit: float, suffix: str) -> str:
+    return f'sd {unit * v:g}{suffix}' if v > 0 else 'measurement error not stated'
+
+
 def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
     b, a = rep['baseline'], rep['after']
     lines = ['# Gap report', '', f'Model: `{rep["model_config"]}`', '']
@@ -469,11 +480,7 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
         lines += [
             f"With the prior ranges widened {sens['widen_factor']:g}x the baseline's held-out "
             f'rmse is {sens["baseline_heldout_rmse_widened"]:.3f} sigma; '
-            + (
-                'the outcome changes: ' + '; '.join(sens['changes']) + '.'
-                if sens['outcome_changes']
-                else 'the outcome does not change.'
-            ),
+            + _outcome(sens, 'the outcome does not change.'),
             '',
         ]
     else:
@@ -484,9 +491,9 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
             '## The subject (measured anatomy)',
             '',
             f'From `{an["file"]}`{" (SYNTHETIC)" if an.get("synthetic") else ""}: hand scale '
-            f'{an["hand_scale"]:.3f} (sd {an["sd"]["hand_scale"]:g}); the network is this '
-            "subject's, not the shipped hand. Centres along each bone [mm] (sd "
-            f'{1e3 * an["sd"]["centre_m"]:g} mm):',
+            f'{an["hand_scale"]:.3f} ({_sd(an["sd"]["hand_scale"], 1.0, "")}); the network is '
+            "this subject's, not the shipped hand. Centres along each bone [mm] "
+            f'({_sd(an["sd"]["centre_m"], 1e3, " mm")}):',
             '',
             '| group | network | measured |',
             '|---|---|---|',
@@ -495,6 +502,14 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
             m = an['centres_m'].get(g)
             lines.append(f'| {g} | {1e3 * c:.1f} | {"-" if m is None else f"{1e3 * m:.1f}"} |')
         lines.append('')
+        sens = an.get('sensitivity')
+        if sens:
+            n = len(sens['draws'])
+            lines += [
+                f'With the anatomy off by {n} draws of its stated error '
+                + _outcome(sens, 'the outcome holds.'),
+                '',
+            ]
     lines += [
         '## Priors (re-fitted within these ranges)',
         '',

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from ..core.anatomy import Anatomy, personalise, perturbed
 from ..core.network import Network
 from . import catalogue
 from . import discrepancy as disc
@@ -827,20 +828,61 @@ def sensitivity(
 ) -> dict[str, Any]:
     """Refit the baseline and the leading candidates with priors widened by WIDEN, judge
     them by the same evidence and share gates, and say whether the outcome would change."""
+    out = recheck(net, sessions, res, opts, WIDEN, 'with wider priors')
+    w = '_widened'  # the report's names (a contract: fields are added, never renamed)
+    return {
+        'widen_factor': WIDEN,
+        'baseline_bic_change': out['baseline_bic_change'],
+        **{f'{k}{w}': out[k] for k in ('baseline_heldout_rmse', 'baseline_misfit_p')},
+        'effects': {
+            e: {(k if k == 'still_qualifies' else f'{k}{w}'): v for k, v in d.items()}
+            for e, d in out['effects'].items()
+        },
+        'outcome_changes': out['outcome_changes'],
+        'changes': out['changes'],
+    }
+
+
+ANATOMY_DRAWS = 2  # draws of the anatomy's measurement error in its sensitivity check
+ANATOMY_SEED = 20261217
+
+
+def anatomy_sensitivity(
+    net: Network, anat: Anatomy, sessions: list[Session], res: Result, opts: Options
+) -> dict[str, Any]:
+    """The baseline and the leading candidates refitted on the subject's network built
+    from :data:`ANATOMY_DRAWS` draws of the anatomy's stated measurement error (``net``:
+    the network before personalising), judged as :func:`sensitivity` judges: would the
+    outcome change if the anatomy were off by its error?"""
+    rng = np.random.default_rng(ANATOMY_SEED)
+    draws = []
+    for k in range(ANATOMY_DRAWS):
+        variant = personalise(net, perturbed(anat, rng))
+        what = f'with the anatomy off by its error (draw {k + 1})'
+        draws.append(recheck(variant, sessions, res, opts, 1.0, what))
+    changes = [c for d in draws for c in d['changes']]
+    return {'draws': draws, 'outcome_changes': bool(changes), 'changes': changes}
+
+
+def recheck(
+    net: Network, sessions: list[Session], res: Result, opts: Options, widen: float, what: str
+) -> dict[str, Any]:
+    """The baseline and the leading candidates refitted on ``net`` (the analysed network or
+    a variant of it) with the priors' ranges stretched by ``widen``, judged by the same
+    evidence and share gates; ``what`` names the variant in the changes it reports."""
     names = list(dict.fromkeys([*res.selected, *res.ambiguous]))
-    base_w = fit_variant(net, sessions, (), res.baseline.values, None, opts.baseline_nfev, WIDEN)
+    base_w = fit_variant(net, sessions, (), res.baseline.values, None, opts.baseline_nfev, widen)
     dof_w = max(base_w.n_res - base_w.k, 1)
     misfit_w = float(stats.chi2.sf(base_w.chi2, dof_w))
     out: dict[str, Any] = {
-        'widen_factor': WIDEN,
         'baseline_bic_change': base_w.bic - res.baseline.bic,
-        'baseline_heldout_rmse_widened': base_w.cv_rmse,
-        'baseline_misfit_p_widened': misfit_w,
+        'baseline_heldout_rmse': base_w.cv_rmse,
+        'baseline_misfit_p': misfit_w,
         'effects': {},
     }
     changes: list[str] = []
     if res.outcome == 'model_form_error' and misfit_w >= GAP_P:
-        changes.append('with wider priors the baseline fits within the noise')
+        changes.append(f'{what} the baseline fits within the noise')
     prefix: tuple[str, ...] = ()
     for e in names:
         effects = (*prefix, e) if e in res.selected else (*res.selected, e)
@@ -848,7 +890,7 @@ def sensitivity(
             (c for r in res.rounds for c in r.candidates if c.fit.effects == effects), None
         )
         src = first.fit if first else res.final
-        f = fit_variant(net, sessions, effects, src.values, None, opts.max_nfev, WIDEN)
+        f = fit_variant(net, sessions, effects, src.values, None, opts.max_nfev, widen)
         ref = next(
             (r.base for r in res.rounds if any(c.fit.effects == effects for c in r.candidates)),
             res.baseline,
@@ -861,13 +903,13 @@ def sensitivity(
         part = (first.share_disc, first.heldout_evidence_disc) if first else (0.0, 0.0)
         still = bool(ev > BIC_MARGIN and (not mfe or share_ok(share, *part)))
         out['effects'][e] = {
-            'delta_bic_widened': dbic,
-            'tempered_evidence_widened': ev,
-            'share_of_misfit_widened': share,
+            'delta_bic': dbic,
+            'tempered_evidence': ev,
+            'share_of_misfit': share,
             'still_qualifies': still,
         }
         if e in res.selected and not still:
-            changes.append(f'with wider priors {e} no longer clears the evidence and share gates')
+            changes.append(f'{what} {e} no longer clears the evidence and share gates')
         if e in res.selected:
             prefix = effects
     out['outcome_changes'] = bool(changes)
