@@ -28,6 +28,7 @@ def test_the_subject_measured_anatomy_names_what_the_shipped_hand_cannot(
     assert measured.hand_scale == pytest.approx(hidden['subject']['hand_size'], rel=0.05)
     shipped = run([bag], tmp_path / 'shipped')
     assert shipped['outcome'] == 'model_form_error' and named(shipped) == []
+    assert '(`--anatomy`)' in (Path(shipped['_out']) / 'report.md').read_text()
     rep = run([bag], tmp_path / 'subject', ('--anatomy', str(anat)))  # sensitivity on
     assert named(rep) == ['strap_elasticity']
     # the anatomy off by two draws of its error: refitted, and the name holds
@@ -45,6 +46,7 @@ def test_the_subject_measured_anatomy_names_what_the_shipped_hand_cannot(
     assert rep['anatomy']['centres_m'] == measured.centres_m
     text = (Path(rep['_out']) / 'report.md').read_text()
     assert '## The subject (measured anatomy)' in text and '(SYNTHETIC)' in text
+    assert '(`--anatomy`)' not in text
     aug = load_network(Path(rep['_out']) / 'augmented_model.yaml')
     for g, c in measured.centres_m.items():
         assert centres(aug)[g] == pytest.approx(c, abs=1e-12)

@@ -456,6 +456,15 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
         ]
     else:
         lines += ['**The model fits: no missing effect.**', '']
+    if not rep.get('anatomy') and rep['outcome'] != 'fits':
+        # another hand's misfit is mostly its geometry (docs/gap.md, session 8 and 9)
+        lines += [
+            "This analysis used the network's own hand. On other hands (SYNTHETIC suites, "
+            "docs/gap.md) that hand's geometry made most of the misfit, and strap elasticity "
+            'was named on 3 of 55 such hands with nothing hidden; with their measured anatomy '
+            '(`--anatomy`) on none of 30.',
+            '',
+        ]
     if rep.get('next_experiment'):
         ne = rep['next_experiment']
         lines += ['## The experiment that would decide', '', ne['description']]
