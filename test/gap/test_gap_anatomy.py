@@ -88,3 +88,9 @@ def test_a_bad_anatomy_file_stops_the_run_before_any_output(
     assert cli.main([*args, '--anatomy-sd', '-0.001', '0.01']) == 1
     assert 'expected finite numbers >= 0' in capsys.readouterr().err
     assert not (tmp_path / 'b2').exists() and not (tmp_path / 'A2.yaml').exists()
+    blocked = tmp_path / 'a_file'
+    blocked.write_text('')
+    args[-1] = str(blocked / 'A2.yaml')  # its folder is a file
+    assert cli.main(args) == 1
+    assert 'is not a folder' in capsys.readouterr().err
+    assert not (tmp_path / 'b2').exists()

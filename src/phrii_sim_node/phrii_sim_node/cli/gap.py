@@ -176,9 +176,10 @@ def cmd_synth(args: argparse.Namespace) -> int:
     if subj is not None:
         doc = subject_doc(doc, subj)
         net = parse_network(doc)
-    # measured before the session is written: a bad --anatomy-sd writes nothing
+    # measured before the session is written: a bad --anatomy-sd or folder writes nothing
     anat = None
     if args.anatomy:
+        check_writable_dir(Path(args.anatomy).parent)
         scale = float(subj['hand_size']) if subj is not None else 1.0
         anat = measured_anatomy(net, scale, args.seed, *args.anatomy_sd).as_dict()
     protocol = protocol_named(args.protocol)
@@ -228,6 +229,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
 def cmd_plan(args: argparse.Namespace) -> int:
     from ..gap.experiment import power_report, subject_power, write_power
 
+    if args.anatomy_sd and not args.subjects:
+        msg = '--anatomy-sd needs --subjects (the shipped hand has no measured anatomy)'
+        raise ConfigError(msg)
     config = Path(args.model) if args.model else default_model_config()
     net = load_network(config)
     protocol = protocol_named(args.protocol)
@@ -243,9 +247,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
         args.mocap_rate,
         effects=args.effect,
     )
-    if args.anatomy_sd and not args.subjects:
-        msg = '--anatomy-sd needs --subjects (the shipped hand has no measured anatomy)'
-        raise ConfigError(msg)
     if args.subjects:
         rep['other_subjects'] = subject_power(
             net,
