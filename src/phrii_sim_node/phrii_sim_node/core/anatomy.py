@@ -24,7 +24,6 @@ shapes are not measured here: they stay the network's (and its priors').
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -32,7 +31,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .model import compile_model, reference_bone_poses
-from .network import Network, Prior, parse_priors
+from .network import Network, Prior, _num, parse_priors
 
 KEYS = {'hand_scale', 'centres_m', 'sd', 'priors', 'synthetic', 'note'}
 SD_KEYS = {'hand_scale', 'centre_m'}
@@ -56,31 +55,12 @@ class Anatomy:
             'sd': {'hand_scale': self.sd_hand_scale, 'centre_m': self.sd_centre_m},
         }
         if self.priors:
-            out['priors'] = {
-                p.name: {
-                    'path': p.path,
-                    'nominal': p.nominal,
-                    'lower': p.lower,
-                    'upper': p.upper,
-                    'source': p.source,
-                }
-                for p in self.priors
-            }
+            out['priors'] = {p.name: p.as_dict() for p in self.priors}
         if self.synthetic:
             out['synthetic'] = True
         if self.note:
             out['note'] = self.note
         return out
-
-
-def _number(v: Any, where: str, lo: float, hi: float) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
-        msg = f'{where}: expected a finite number, got {v!r}'
-        raise ConfigError(msg)
-    if not lo <= float(v) <= hi:
-        msg = f'{where}: {float(v)} is outside [{lo}, {hi}]'
-        raise ConfigError(msg)
-    return float(v)
 
 
 def parse_anatomy(doc: Any) -> Anatomy:
@@ -93,12 +73,12 @@ def parse_anatomy(doc: Any) -> Anatomy:
         msg = f'unknown key(s) {sorted(unknown)} (known: {sorted(KEYS)})'
         raise ConfigError(msg)
     # a hand half or twice the network's is another network, not a measurement of this one
-    scale = _number(doc.get('hand_scale', 1.0), 'hand_scale', 0.5, 2.0)
+    scale = _num(doc.get('hand_scale', 1.0), 'hand_scale', 0.5, 2.0)
     centres = doc.get('centres_m', {}) or {}
     if not isinstance(centres, dict):
         msg = f'centres_m: expected a mapping of group name to metres, got {centres!r}'
         raise ConfigError(msg)
-    cm = {str(k): _number(v, f'centres_m.{k}', -1.0, 1.0) for k, v in centres.items()}
+    cm = {str(k): _num(v, f'centres_m.{k}', -1.0, 1.0) for k, v in centres.items()}
     sd = doc.get('sd', {}) or {}
     if not isinstance(sd, dict) or set(sd) - SD_KEYS:
         msg = f'sd: expected a mapping with {sorted(SD_KEYS)}, got {sd!r}'
@@ -106,8 +86,8 @@ def parse_anatomy(doc: Any) -> Anatomy:
     return Anatomy(
         scale,
         cm,
-        _number(sd.get('hand_scale', 0.0), 'sd.hand_scale', 0.0, 0.5),
-        _number(sd.get('centre_m', 0.0), 'sd.centre_m', 0.0, 0.05),
+        _num(sd.get('hand_scale', 0.0), 'sd.hand_scale', 0.0, 0.5),
+        _num(sd.get('centre_m', 0.0), 'sd.centre_m', 0.0, 0.05),
         bool(doc.get('synthetic', False)),
         str(doc.get('note', '')),
         parse_priors(doc.get('priors', {})),
@@ -157,24 +137,20 @@ def personalise(net: Network, anat: Anatomy) -> Network:
         msg = f'priors: {clash} already priors of the network'
         raise ConfigError(msg)
     s = anat.hand_scale
-    bones = tuple(
-        replace(b, joint_origin_m=tuple(s * v for v in b.joint_origin_m)) for b in net.bones
-    )
     nodes = {n.name: np.asarray(n.position_m, dtype=float) * s for n in net.nodes}
-    scaled = replace(
-        net,
-        bones=bones,
-        nodes=tuple(replace(n, position_m=tuple(map(float, nodes[n.name]))) for n in net.nodes),
-    )
-    now = centres(scaled)
-    R, _, bidx = reference_bone_poses(scaled)
+    # scaling about the origin scales every centre and leaves the bones' rotations
+    now = {g: s * c for g, c in centres(net).items()}
+    R, _, bidx = reference_bone_poses(net)
     for name, c in anat.centres_m.items():
         bone, members = known[name]
         along = R[bidx[bone]][:, 0]
         for n in members:
             nodes[n] = nodes[n] + (c - now[name]) * along
     out = replace(
-        scaled,
+        net,
+        bones=tuple(
+            replace(b, joint_origin_m=tuple(s * v for v in b.joint_origin_m)) for b in net.bones
+        ),
         nodes=tuple(replace(n, position_m=tuple(map(float, nodes[n.name]))) for n in net.nodes),
         priors=(*net.priors, *anat.priors),
     )

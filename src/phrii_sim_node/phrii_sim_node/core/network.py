@@ -158,6 +158,16 @@ class Prior:
     def additive(self) -> bool:
         return additive(self.path)
 
+    def as_dict(self) -> dict[str, Any]:
+        """The config's form (an entry of ``priors:``, without its name)."""
+        return {
+            'path': self.path,
+            'nominal': self.nominal,
+            'lower': self.lower,
+            'upper': self.upper,
+            'source': self.source,
+        }
+
     def span(self, factor: float) -> tuple[float, float]:
         """The range stretched by ``factor`` about the nominal, in the coordinate it is
         read in: linear for a placement, log for a scale."""

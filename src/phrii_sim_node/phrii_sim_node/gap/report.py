@@ -251,13 +251,7 @@ def augmented_doc(
         out['priors'] = dict(out.get('priors') or {})
         for pr in subject.priors:
             if pr.path not in known:
-                out['priors'][pr.name] = {
-                    'path': pr.path,
-                    'nominal': pr.nominal,
-                    'lower': pr.lower,
-                    'upper': pr.upper,
-                    'source': pr.source,
-                }
+                out['priors'][pr.name] = pr.as_dict()
     final = res.final
     fr = param_report(final)
     for path, v in final.prior_values().items():
