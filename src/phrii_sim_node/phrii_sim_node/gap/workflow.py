@@ -599,7 +599,7 @@ def apply_gates(cands: list[Candidate]) -> None:
             c.reasons.append(f'bootstrap inclusion {c.inclusion:.2f} < {INCLUSION:g}')
         if c.open_profile:
             c.reasons.append(f'open profile: {", ".join(c.open_profile)}')
-        if c.discrepancy_scale > 0.0 or still_misfits(c):
+        if misfits(c):
             # under model-form error every flexible candidate absorbs some misfit: the
             # named one must explain most of it and lead the others clearly. So must one
             # that itself still misfits, though too little for a discrepancy (rmse < 1.22):
@@ -640,10 +640,6 @@ def rivals_of(
     explanation beside a best that fits within the noise (strap elasticity hidden, own
     synth seed 3: strap 4485 at the noise, slip 242 short only of the lead; the ambiguous
     test's two sessions: stiffening chi-square 372 on 331 dof, co-contraction 422, p 6e-4)."""
-
-    def misfits(c: Candidate) -> bool:
-        return c.discrepancy_scale > 0.0 or still_misfits(c)
-
     at_noise = not misfits(best)
     return [
         c
@@ -673,12 +669,22 @@ def rival_explanations(cands: list[Candidate]) -> list[str]:
     return close if len(close) >= 2 else []
 
 
+def noise_p(chi2: float, n_res: float, k: float) -> float:
+    """Probability of a chi-square this large under the noise alone."""
+    return float(stats.chi2.sf(chi2, max(n_res - k, 1)))
+
+
 def still_misfits(c: Candidate) -> bool:
     """The candidate's own chi-square is unlikely under the noise alone (p < GAP_P)."""
     if 'chi2' not in c.stats:
         return False
-    dof = max(c.stats['n_res'] - c.stats['k'], 1.0)
-    return bool(stats.chi2.sf(c.stats['chi2'], dof) < GAP_P)
+    return noise_p(c.stats['chi2'], c.stats['n_res'], c.stats['k']) < GAP_P
+
+
+def misfits(c: Candidate) -> bool:
+    """Under model-form error (a discrepancy in its null) or still misfitting itself: the
+    share and lead gates apply, and it is no rival of a best at the noise."""
+    return c.discrepancy_scale > 0.0 or still_misfits(c)
 
 
 def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
@@ -731,8 +737,7 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
     opts = opts or Options()
     rng = np.random.default_rng(SEED)
     baseline = fit_variant(net, sessions, (), {}, None, opts.converge_nfev, tight=True)
-    dof = max(baseline.n_res - baseline.k, 1)
-    gap_p = float(stats.chi2.sf(baseline.chi2, dof))
+    gap_p = noise_p(baseline.chi2, baseline.n_res, baseline.k)
     current = baseline
     selected: list[str] = []
     rounds: list[Round] = []
@@ -740,7 +745,7 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
     picked = False
     todo = list(catalogue.names())
     while todo:
-        misfit_p = float(stats.chi2.sf(current.chi2, max(current.n_res - current.k, 1)))
+        misfit_p = noise_p(current.chi2, current.n_res, current.k)
         if rounds and misfit_p >= GAP_P:
             # nothing can qualify once the model fits within the noise: not fitted (round 1
             # always is, so every effect has a score)
@@ -872,8 +877,7 @@ def recheck(
     evidence and share gates; ``what`` names the variant in the changes it reports."""
     names = list(dict.fromkeys([*res.selected, *res.ambiguous]))
     base_w = fit_variant(net, sessions, (), res.baseline.values, None, opts.baseline_nfev, widen)
-    dof_w = max(base_w.n_res - base_w.k, 1)
-    misfit_w = float(stats.chi2.sf(base_w.chi2, dof_w))
+    misfit_w = noise_p(base_w.chi2, base_w.n_res, base_w.k)
     out: dict[str, Any] = {
         'baseline_bic_change': base_w.bic - res.baseline.bic,
         'baseline_heldout_rmse': base_w.cv_rmse,
