@@ -10,6 +10,8 @@ Prints one row per session and the counts (false positives, right names, wrong n
     .venv/bin/python bench/gap_suite.py --rescore OUT.json [OUT2.json ...]
     .venv/bin/python bench/gap_suite.py --hide strap_elasticity.stiffness_n_per_m=4500 \
         --base 1130 --hands 5            # one effect at one magnitude on 5 other hands
+    .venv/bin/python bench/gap_suite.py --anatomy-sd 0.0005 0.01 --decide 2 ...
+        # and after an ambiguous outcome, up to 2 deciding sessions (synth --like)
 
 ``--base`` offsets every seed, so a reviewer can run sessions this project never saw.
 ``--rescore`` applies the current naming rule (``workflow.apply_gates``) to the round-1
@@ -45,6 +47,7 @@ JOBS = 1
 MODEL: list[str] = []  # --model: the analysis network (default: the shipped one)
 ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
+DECIDE = 0  # --decide: deciding sessions written and analysed after an ambiguous outcome
 
 
 def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[str, Any]:
@@ -69,30 +72,25 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
             shutil.copytree(bag, kept / 'bag')
             (kept / 'TRUTH.yaml').write_text(hidden)
     t0 = time.perf_counter()
-    run = [*GAP, 'run', '--measured', str(bag), '--out', str(out), '--no-sensitivity']
+    opts = ['--no-sensitivity', '--jobs', str(JOBS), *MODEL]
     if ANATOMY_SD is not None:  # what the experimenter measured on this hand
         anat = tmp / f'{name}_ANATOMY.yaml'
         anat.write_text(anatomy_of(hidden, *ANATOMY_SD))
-        run += ['--anatomy', str(anat)]
-    proc = subprocess.run(
-        [*run, '--jobs', str(JOBS), *MODEL], capture_output=True, text=True, check=False
-    )
+        opts += ['--anatomy', str(anat)]
+    run = [*GAP, 'run', '--measured', str(bag), '--out', str(out), *opts]
+    proc = subprocess.run(run, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         return {'name': name, 'error': proc.stderr.strip().splitlines()[-1:]}
     rep = json.loads((out / 'report.json').read_text())
     named = [s['effect'] for s in rep['selected']]
     truth_eff = [] if effect == 'none' else [effect]
-    verdict = (
-        'right'
-        if named == truth_eff and truth_eff
-        else 'wrong'
-        if named
-        else 'ok'
-        if not truth_eff
-        else 'missed'
-    )
+    verdict = judged(named, truth_eff)
+    extra: dict[str, Any] = {}
+    if DECIDE and rep.get('outcome') == 'ambiguous':
+        extra['deciding'] = deciding(tmp, name, bag, hidden, opts, out, seed, truth_eff)
     return {
+        **extra,
         'name': name,
         'engine': engine,
         'hidden': effect,
@@ -136,6 +134,72 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
         ],
         'free_priors': rep.get('free_priors'),
     }
+
+
+def judged(named: list[str], truth_eff: list[str]) -> str:
+    if named:
+        return 'right' if named == truth_eff else 'wrong'
+    return 'missed' if truth_eff else 'ok'
+
+
+def deciding(
+    tmp: Path,
+    name: str,
+    bag: Path,
+    hidden: str,
+    opts: list[str],
+    out: Path,
+    seed: int,
+    truth_eff: list[str],
+) -> list[dict[str, Any]]:
+    """The deciding-experiment loop of an ambiguous session: up to DECIDE times, the
+    experiment the last report proposes is written on the same truth (``synth --like``,
+    a new session: its own noise and calibration) and all sessions are analysed together.
+    Each step's outcome is kept; the loop ends at the first outcome that is not ambiguous,
+    or when no experiment is proposed or synth refuses it (the plate turned over)."""
+    like = tmp / f'{name}_LIKE.yaml'
+    bags = [bag]
+    steps: list[dict[str, Any]] = []
+    for k in range(1, DECIDE + 1):
+        proposal = out / 'next_experiment.yaml'
+        asked = json.loads((out / 'report.json').read_text()).get('next_experiment', {})
+        if not proposal.is_file():
+            steps.append({'sessions': len(bags), 'stop': 'no experiment proposed'})
+            break
+        nxt, truth = tmp / f'{name}_decide{k}', tmp / f'{name}_decide{k}_TRUTH.yaml'
+        like.write_text(hidden)
+        synth = [*GAP, 'synth', '--like', str(like), '--seed', str(seed + 100000 * k)]
+        synth += ['--out', str(nxt), '--truth', str(truth), '--protocol', str(proposal)]
+        made = subprocess.run([*synth, '--torque-rate', '200'], capture_output=True, text=True)
+        like.unlink()
+        truth.unlink(missing_ok=True)  # the run never sees the truth
+        if made.returncode != 0:
+            steps.append({'sessions': len(bags), 'stop': made.stderr.strip().splitlines()[-1]})
+            break
+        bags.append(nxt)
+        out = tmp / f'{name}_out{k + 1}'
+        measured = [a for b in bags for a in ('--measured', str(b))]
+        proc = subprocess.run(
+            [*GAP, 'run', *measured, '--out', str(out), *opts], capture_output=True, text=True
+        )
+        if proc.returncode != 0:
+            steps.append({'sessions': len(bags), 'stop': proc.stderr.strip().splitlines()[-1]})
+            break
+        rep = json.loads((out / 'report.json').read_text())
+        named = [s['effect'] for s in rep['selected']]
+        steps.append(
+            {
+                'sessions': len(bags),
+                'experiment': asked.get('description', ''),
+                'outcome': rep['outcome'],
+                'named': named,
+                'ambiguous': rep['ambiguous_effects'],
+                'verdict': 'ambiguous' if rep['ambiguous_effects'] else judged(named, truth_eff),
+            }
+        )
+        if rep['outcome'] != 'ambiguous':
+            break
+    return steps
 
 
 def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
@@ -255,10 +319,19 @@ def main() -> int:
         '(seeds --base..; one parameter, the others drawn)',
     )
     ap.add_argument('--hands', type=int, default=5, help='hands for --hide')
+    ap.add_argument(
+        '--decide',
+        type=int,
+        default=0,
+        metavar='K',
+        help='after an ambiguous outcome, write the proposed experiment on the same truth and '
+        'analyse the sessions together, up to K times',
+    )
     args = ap.parse_args()
     if args.rescore:
         return rescore(args.rescore)
-    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD
+    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE
+    DECIDE = args.decide
     ANATOMY_SD = tuple(args.anatomy_sd) if args.anatomy_sd else None
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs

@@ -237,6 +237,21 @@ def test_a_candidate_that_still_misfits_meets_the_share_gate() -> None:
             assert 'of the misfit' in c.reasons[0] and SHARE > 0.58
 
 
+def test_the_rechecks_judge_a_refit_by_the_same_misfit_test() -> None:
+    """The sensitivity rechecks judge a refitted candidate (no scores yet) by the test the
+    rule applies to a scored one: at seed 902's chi-square of 221 on 157 dof (rmse below
+    the discrepancy's 1.22, p < GAP_P) both say it still misfits, at 170 and 210 neither does."""
+    from phrii_sim_node.gap import discrepancy as disc
+    from phrii_sim_node.gap.fit import Fit
+    from phrii_sim_node.gap.workflow import fit_misfits, misfits
+
+    for chi2, expect in ((221.0, True), (210.0, False), (170.0, False), (400.0, True)):
+        f = Fit(('a',), [], {}, chi2, 168, 11, np.zeros(3), np.zeros((3, 0)), np.zeros(0))
+        c = _cand('a', 50.0, 0.58, disc.scale_of(disc.dispersion(chi2, 168, 11)))
+        c.stats = {'chi2': chi2, 'n_res': 168.0, 'k': 11.0}
+        assert fit_misfits(f) == misfits(c) == expect, chi2
+
+
 def test_two_explanations_short_only_of_the_lead_are_rivals() -> None:
     """Two candidates that each explain the misfit and pass every gate but the lead are
     rival explanations (ambiguous), not a model-form error; one alone, or a runner-up that
@@ -358,3 +373,36 @@ def test_ambiguous_on_another_hand_with_an_experiment_the_hand_can_do(tmp_path: 
     by = {c['effect']: c for c in both['candidates'] if c['round'] == 1}
     assert by['series_compliance']['qualifies'], by['series_compliance']['not_named_because']
     assert not by['strap_elasticity']['qualifies']
+
+
+def test_an_experiment_near_the_turn_over_is_not_proposed() -> None:
+    """Beyond half the turn-over angle under any rival an experiment is not proposed: on
+    hand 3552 after one deciding session, 'vary moment at 2 N' reached 26.5 deg under
+    strap elasticity and 16.6 under series compliance, and turned the true plate over
+    (-88 deg). The report says why."""
+    import math
+
+    from phrii_sim_node.gap.experiment import SAFE_TURN_RAD, unsafe_under
+    from phrii_sim_node.gap.report import not_proposed_line
+    from phrii_sim_node.gap.runner import TURN_LIMIT_RAD
+
+    def peak(deg: float) -> np.ndarray:
+        out = np.zeros((5, 3))
+        out[2, 0] = -math.radians(deg)
+        return out
+
+    names = ['series_compliance', 'strap_elasticity']
+    assert SAFE_TURN_RAD == TURN_LIMIT_RAD / 2.0
+    assert unsafe_under(names, [peak(16.6), peak(22.0)]) is None
+    why = unsafe_under(names, [peak(16.6), peak(26.5)])
+    assert why is not None
+    assert why['turns_over_under'] == '' and why['beyond_safe_rotation_under'] == names[1]
+    assert why['peak_rotation_deg'][names[1]] == pytest.approx(26.5)
+    line = not_proposed_line({'description': 'vary moment at 2 N', **why}, 22.5)
+    assert 'rotate 26.5 deg under strap_elasticity' in line and 'within 22.5 deg' in line
+    over = unsafe_under(names, [peak(16.6), peak(91.0)])
+    assert over is not None and over['turns_over_under'] == names[1]
+    assert over['beyond_safe_rotation_under'] == ''
+    assert 'turn over under strap_elasticity' in not_proposed_line(
+        {'description': 'x', **over}, None
+    )

@@ -30,13 +30,20 @@ from . import catalogue
 from . import discrepancy as disc
 from .data import Relative, make_points, model_times
 from .fit import Fit, Session, build_model, calibrate, fit, prior_params
-from .runner import Runner, turned_over
+from .runner import TURN_LIMIT_RAD, Runner, turned_over
 from .synth import measured_anatomy
 from .truth.subject import draw_subject, subject_doc, subject_network
 from .truth.winkler import WinklerTruth
 from .workflow import BIC_MARGIN, SHARE, Result, fit_variant
 
 FloatArray = NDArray[np.float64]
+
+#: the largest attachment rotation a proposed experiment may reach under any rival [rad]:
+#: half the turn-over angle. Beyond the rotations the sessions showed the rivals' fits are
+#: extrapolations, and the response steepens towards the turn-over: on hand 3552 (series
+#: compliance hidden, after one deciding session) 'vary moment at 2 N' reached 26.5 deg
+#: under strap elasticity, 16.6 under series compliance, and turned the true plate over
+SAFE_TURN_RAD = TURN_LIMIT_RAD / 2.0
 
 #: bisection steps refining the smallest detectable magnitude between two levels
 BISECT = 4
@@ -103,6 +110,22 @@ def separation(fa: np.ndarray, fb: np.ndarray, s: Session) -> float:
     return float(np.sum(z**2))
 
 
+def unsafe_under(names: Sequence[str], preds: Sequence[FloatArray]) -> dict[str, Any] | None:
+    """Why an experiment is not proposed (None: it may be): under some rival (``names``,
+    their predicted outputs ``preds``) the attachment turns over, or rotates beyond
+    :data:`SAFE_TURN_RAD`."""
+    over = [e for e, p in zip(names, preds, strict=True) if turned_over(p) is not None]
+    peak = {e: float(np.max(np.abs(p[:, 0]))) for e, p in zip(names, preds, strict=True)}
+    near = [e for e in names if e not in over and peak[e] > SAFE_TURN_RAD]
+    if not (over or near):
+        return None
+    return {
+        'turns_over_under': ', '.join(over),
+        'beyond_safe_rotation_under': ', '.join(near),
+        'peak_rotation_deg': {e: math.degrees(r) for e, r in peak.items()},
+    }
+
+
 def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
     """The menu protocol that best separates the ambiguous rivals (worst pair counts)."""
     last = res.rounds[-1]
@@ -122,9 +145,9 @@ def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
         # an experiment in which a rival turns the attachment over is not proposed: on
         # such a hand the plate would come off (a 5 kN/m series compliance on another hand
         # made 'vary moment at 2 N' the best separation, 1.3e7, by one rival turning over)
-        over = [e for e, p in zip(names, preds, strict=True) if turned_over(p) is not None]
-        if over:
-            unsafe.append({'description': desc, 'turns_over_under': ', '.join(over)})
+        why = unsafe_under(names, preds)
+        if why is not None:
+            unsafe.append({'description': desc, **why})
             continue
         sep = min(separation(a, b, s) for i, a in enumerate(preds) for b in preds[i + 1 :])
         scored.append((sep, desc, prot))
@@ -133,10 +156,11 @@ def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
             None,
             {
                 'description': 'No experiment of the menu separates '
-                f'{", ".join(res.ambiguous)} without turning the attachment over under one of '
-                'them.',
+                f'{", ".join(res.ambiguous)} without turning the attachment over, or rotating it '
+                f'beyond {math.degrees(SAFE_TURN_RAD):.1f} deg, under one of them.',
                 'alternatives': [],
                 'not_proposed': unsafe,
+                'safe_rotation_deg': math.degrees(SAFE_TURN_RAD),
             },
         )
     scored.sort(key=lambda x: -x[0])
@@ -149,6 +173,7 @@ def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
         'csv': 'next_experiment.csv',
         'alternatives': [{'description': d, 'separation_chi2': s_} for s_, d, _ in scored],
         'not_proposed': unsafe,
+        'safe_rotation_deg': math.degrees(SAFE_TURN_RAD),
     }
     return Proposal(prot, summary)
 

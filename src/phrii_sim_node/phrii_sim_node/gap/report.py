@@ -392,6 +392,16 @@ def _sd(v: float, unit: float, suffix: str) -> str:
     return f'sd {unit * v:g}{suffix}' if v > 0 else 'measurement error not stated'
 
 
+def not_proposed_line(u: dict[str, Any], safe_deg: float | None) -> str:
+    """The report's line for an experiment of the menu that is not proposed."""
+    near = u.get('beyond_safe_rotation_under', '')
+    peak = u.get('peak_rotation_deg', {})
+    why = [f'turn over under {u["turns_over_under"]}'] if u['turns_over_under'] else []
+    why += [f'rotate {peak[e]:.1f} deg under {e}' for e in near.split(', ') if e]
+    within = f'; proposals stay within {safe_deg:.1f} deg under every rival' if safe_deg else ''
+    return f'Not proposed: {u["description"]} (the attachment would {"; ".join(why)}{within}).'
+
+
 def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
     b, a = rep['baseline'], rep['after']
     lines = ['# Gap report', '', f'Model: `{rep["model_config"]}`', '']
@@ -467,11 +477,9 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
                 f'(predicted separation {ne["separation_chi2"]:.0f} chi2 units; '
                 f'schedule in `{ne["csv"]}`)'
             )
-        for u in ne.get('not_proposed', []):
-            lines.append(
-                f'Not proposed: {u["description"]} (the attachment would turn over under '
-                f'{u["turns_over_under"]}).'
-            )
+        lines += [
+            not_proposed_line(u, ne.get('safe_rotation_deg')) for u in ne.get('not_proposed', [])
+        ]
         lines.append('')
     lines += [
         f'Held-out rmse: {b["heldout_rmse"]:.3f} sigma before, {a["heldout_rmse"]:.3f} '

@@ -687,6 +687,12 @@ def misfits(c: Candidate) -> bool:
     return c.discrepancy_scale > 0.0 or still_misfits(c)
 
 
+def fit_misfits(f: Fit) -> bool:
+    """:func:`misfits` of a candidate's fit, before it is scored (the rechecks' refits)."""
+    scale = disc.scale_of(disc.dispersion(f.chi2, f.n_res, f.k))
+    return scale > 0.0 or noise_p(f.chi2, f.n_res, f.k) < GAP_P
+
+
 def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
     """The share gate under model-form error: most of the misfit explained (:data:`SHARE`),
     or a partial explanation (:data:`SHARE_PART`) that also removes most of what model +
@@ -903,9 +909,8 @@ def recheck(
         dbic = f.bic - ref_w.bic
         ev = disc.tempered_evidence(ref_w, f)
         share = disc.share_of_misfit(ref_w, f)
-        mfe = disc.scale_of(disc.dispersion(f.chi2, f.n_res, f.k)) > 0.0
         part = (first.share_disc, first.heldout_evidence_disc) if first else (0.0, 0.0)
-        still = bool(ev > BIC_MARGIN and (not mfe or share_ok(share, *part)))
+        still = bool(ev > BIC_MARGIN and (not fit_misfits(f) or share_ok(share, *part)))
         out['effects'][e] = {
             'delta_bic': dbic,
             'tempered_evidence': ev,
