@@ -225,11 +225,10 @@ def rescore(paths: list[str]) -> int:
     import numpy as np
     from phrii_sim_node.gap.fit import Fit
     from phrii_sim_node.gap.workflow import (
-        AMBIGUITY_BIC,
-        BIC_MARGIN,
         Candidate,
         apply_gates,
         rival_explanations,
+        rivals_of,
     )
 
     rows = [r for p in paths for r in json.loads(Path(p).read_text())]
@@ -259,16 +258,9 @@ def rescore(paths: list[str]) -> int:
         apply_gates(cands)
         good = [c for c in cands if c.qualifies]
         name = good[0].effect if good else None
+        # without the held-out residuals every rival within AMBIGUITY_BIC counts
         amb = bool(rival_explanations(cands)) or (
-            bool(good)
-            and any(
-                c is not good[0]
-                and (
-                    c.only_short_of_lead
-                    or (c.evidence > BIC_MARGIN and good[0].evidence - c.evidence < AMBIGUITY_BIC)
-                )
-                for c in cands
-            )
+            bool(good) and bool(rivals_of(good[0], cands, np.zeros(0, dtype=np.int64)))
         )
         hidden = r['hidden']
         verdict = (

@@ -112,6 +112,11 @@ def test_the_deciding_experiment_decides_on_another_hand(tmp_path: Path) -> None
     assert len(first['ambiguous_effects']) >= 2
     ne = first['next_experiment']
     assert ne['separation_chi2'] > 10.0 * ne['needed_chi2']
+    assert ne['then'].endswith(f'--measured NEW_SESSION --anatomy {anat} --out DIR'), ne['then']
+    assert (
+        f'Then analyse the sessions together: `{ne["then"]}`'
+        in (Path(first['_out']) / 'report.md').read_text()
+    )
     kept = tmp_path / 'kept.yaml'
     kept.write_text(dump_yaml(hidden))
     bag2, truth2 = tmp_path / 'second', tmp_path / 'second_TRUTH.yaml'

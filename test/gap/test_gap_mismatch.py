@@ -290,6 +290,14 @@ def test_a_complete_runner_up_makes_the_best_a_guess() -> None:
     apply_gates(noise)
     assert noise[0].qualifies and noise[1].only_short_of_lead
     assert rivals_of(noise[0], noise, blocks) == []
+    # a best that needs no discrepancy though its chi-square is still unlikely under the
+    # noise (another hand, 4704: strap 224 on 157 dof, p 3e-4; series 6567 on 156)
+    near = [_cand('strap', 44608.0, 1.0, 0.0), _cand('series', 1359.0, 0.85, 1.0)]
+    near[0].stats = {'chi2': 224.0, 'n_res': 168.0, 'k': 11.0}
+    near[1].stats = {'chi2': 6567.0, 'n_res': 168.0, 'k': 12.0}
+    apply_gates(near)
+    assert near[0].qualifies and near[1].only_short_of_lead
+    assert rivals_of(near[0], near, blocks) == []
 
 
 def test_partial_share_and_rivals() -> None:

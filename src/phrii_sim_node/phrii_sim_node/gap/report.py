@@ -477,6 +477,8 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
                 f'(predicted separation {ne["separation_chi2"]:.0f} chi2 units; '
                 f'schedule in `{ne["csv"]}`)'
             )
+        if 'then' in ne:
+            lines.append(f'Then analyse the sessions together: `{ne["then"]}`.')
         lines += [
             not_proposed_line(u, ne.get('safe_rotation_deg')) for u in ne.get('not_proposed', [])
         ]

@@ -637,10 +637,13 @@ def rivals_of(
     a complete explanation of its own (hidden series compliance on another hand: strap
     elasticity 2396 named, series compliance 703 passing all else; in the six suites no
     named effect had such a runner-up). A runner-up that still misfits is no complete
-    explanation beside a best that fits within the noise (strap elasticity hidden, own
-    synth seed 3: strap 4485 at the noise, slip 242 short only of the lead; the ambiguous
-    test's two sessions: stiffening chi-square 372 on 331 dof, co-contraction 422, p 6e-4)."""
-    at_noise = not misfits(best)
+    explanation beside a best that needs no discrepancy, rmse < 1.22 sigma (strap
+    elasticity hidden, own synth seed 3: strap 4485 at the noise, slip 242 short only of
+    the lead; the ambiguous test's two sessions: stiffening chi-square 372 on 331 dof,
+    co-contraction 422, p 6e-4). The best is not held to the stricter p-value: on another
+    hand (4704, strap 4.49 kN/m) strap elasticity fitted to 224 on 157 dof (p 3e-4) and
+    series compliance, at 6567, would have made it a guess."""
+    at_noise = best.discrepancy_scale == 0.0
     return [
         c
         for c in cands
