@@ -134,3 +134,18 @@ def test_the_deciding_experiment_decides_on_another_hand(tmp_path: Path) -> None
     k = both['selected'][0]['params']['stiffness_n_per_m']
     assert k == pytest.approx(hidden['effects']['series_compliance']['stiffness_n_per_m'], rel=0.3)
     assert contract_errors(both['_out'] + '/report.json') == ''
+
+
+def test_slip_at_plans_threshold_is_found_from_below(tmp_path: Path) -> None:
+    """Another hand (4300), its anatomy given, slip hidden at the magnitude `plan` calls
+    detectable on other hands (mu 0.40): the baseline's priors bend to absorb it, so the
+    grid's best start barely slips and its fit ends at mu 0.64. Every start of slip is
+    fitted, and slip is named with mu within 5% (catalogue.EVERY_START)."""
+    anat = tmp_path / 'ANATOMY.yaml'
+    extra = ['--subject', '4300', '--anatomy', str(anat), '--param', 'interface_slip.mu=0.40']
+    bag, hidden = synth(tmp_path, ['interface_slip'], 4300, extra)
+    assert hidden['effects'] == {'interface_slip': {'mu': 0.40}}
+    rep = run([bag], tmp_path / 'out', ('--no-sensitivity', '--anatomy', str(anat)))
+    assert named(rep) == ['interface_slip'], rep['outcome']
+    assert rep['selected'][0]['params']['mu'] == pytest.approx(0.40, rel=0.05)
+    assert rep['after']['heldout_rmse'] < 0.5 * rep['baseline']['heldout_rmse']

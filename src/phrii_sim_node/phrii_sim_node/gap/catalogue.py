@@ -75,6 +75,14 @@ STARTS: dict[str, dict[str, tuple[float, ...]]] = {
     'strap_elasticity': {'stiffness_n_per_m': (2.0e3, 5.0e3, 1.0e4, 2.0e4)},
 }
 
+#: effects fitted from every start, not only from the grid's best: slip's mu is a
+#: threshold. Above the true value the pad sticks and the gradient vanishes, and the
+#: baseline's priors, bent to absorb the slip, make every start below it score worse than
+#: one that barely slips: on another hand (4300, mu 0.40 hidden) the grid picked 0.8
+#: (chi-square 14576, the baseline's) and the fit ended at 0.64 (13576), where the start
+#: 0.25 (197276 on the grid) reached 0.394 (568)
+EVERY_START = frozenset({'interface_slip'})
+
 #: ranges drawn for hidden effects in synthetic sessions (clearly present, not extreme)
 SYNTH_RANGES: dict[str, dict[str, tuple[float, float]]] = {
     'tissue_strain_stiffening': {'onset_strain': (0.15, 0.25), 'ratio': (3.0, 5.0)},

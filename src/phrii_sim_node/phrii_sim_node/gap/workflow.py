@@ -277,7 +277,8 @@ def _start_values(
     new: str | None,
 ) -> list[dict[str, float]]:
     """Current values for known parameters; for a new effect, its best grid start from the
-    current priors and its best from the nominal ones (one start when they coincide)."""
+    current priors and its best from the nominal ones (one start when they coincide), or
+    every grid start from both for an effect of :data:`catalogue.EVERY_START`."""
     start = {p.name: base.get(p.name, p.nominal) for p in params}
     if new is None:
         return [start]
@@ -297,7 +298,11 @@ def _start_values(
             x = np.array([p.to_x(trial[p.name]) for p in params])
             z = obj(x)
             cost = float(z @ z)
-            if cost < best_cost:
+            if new in catalogue.EVERY_START:
+                if not obj.last_f or trial in out:  # a failed run is no start
+                    continue
+                out.append(trial)
+            elif cost < best_cost:
                 best, best_cost = trial, cost
         if best is not None and best not in out:
             out.append(best)
