@@ -1,0 +1,53 @@
+"""The deciding experiment on another hand (SYNTHETIC: ``synth --subject``, its anatomy
+written by ``synth --anatomy``): an ambiguous report proposes an experiment, which is
+written on the same truth as a new session (``synth --like``) and analysed with the first.
+A module of its own, so that pytest-xdist can run it beside the other anatomy tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from phrii_sim_node.cli import gap as cli
+
+from .conftest import contract_errors, named, run, synth
+
+
+def test_the_deciding_experiment_decides_on_another_hand(tmp_path: Path) -> None:
+    """Another hand (suite 5100's seed 5152), its anatomy given, series compliance hidden:
+    one session leaves series compliance, strap elasticity and slip as rivals (strap ahead).
+    The proposed experiment, written on the same truth as a new session and analysed with
+    the first, names the truth; the report passes the contract checker."""
+    from phrii_sim_node.io.yamlio import dump_yaml
+
+    anat = tmp_path / 'ANATOMY.yaml'
+    extra = ['--subject', '5152', '--anatomy', str(anat)]
+    bag, hidden = synth(tmp_path, ['series_compliance'], 5152, extra)
+    first = run([bag], tmp_path / 'first', ('--no-sensitivity', '--anatomy', str(anat)))
+    assert first['outcome'] == 'ambiguous', first['outcome']
+    assert 'series_compliance' in first['ambiguous_effects']
+    assert len(first['ambiguous_effects']) >= 2
+    ne = first['next_experiment']
+    assert ne['separation_chi2'] > 10.0 * ne['needed_chi2']
+    assert ne['then'].endswith(f'--measured NEW_SESSION --anatomy {anat} --out DIR'), ne['then']
+    assert (
+        f'Then analyse the sessions together: `{ne["then"]}`'
+        in (Path(first['_out']) / 'report.md').read_text()
+    )
+    kept = tmp_path / 'kept.yaml'
+    kept.write_text(dump_yaml(hidden))
+    bag2, truth2 = tmp_path / 'second', tmp_path / 'second_TRUTH.yaml'
+    args = ['synth', '--like', str(kept), '--seed', '105152', '--out', str(bag2)]
+    args += [
+        '--truth',
+        str(truth2),
+        '--protocol',
+        str(Path(first['_out']) / 'next_experiment.yaml'),
+    ]
+    assert cli.main([*args, '--torque-rate', '200']) == 0
+    truth2.unlink()
+    both = run([bag, bag2], tmp_path / 'both', ('--no-sensitivity', '--anatomy', str(anat)))
+    assert both['outcome'] == 'named' and named(both) == ['series_compliance']
+    k = both['selected'][0]['params']['stiffness_n_per_m']
+    assert k == pytest.approx(hidden['effects']['series_compliance']['stiffness_n_per_m'], rel=0.3)
+    assert contract_errors(both['_out'] + '/report.json') == ''
