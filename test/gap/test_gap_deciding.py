@@ -27,6 +27,7 @@ def test_the_deciding_experiment_decides_on_another_hand(tmp_path: Path) -> None
     assert first['outcome'] == 'ambiguous', first['outcome']
     assert 'series_compliance' in first['ambiguous_effects']
     assert len(first['ambiguous_effects']) >= 2
+    assert contract_errors(first['_out'] + '/report.json') == ''
     ne = first['next_experiment']
     assert ne['separation_chi2'] > 10.0 * ne['needed_chi2']
     assert ne['then'].endswith(f'--measured NEW_SESSION --anatomy {anat} --out DIR'), ne['then']
