@@ -179,9 +179,11 @@ def deciding(
         bags.append(nxt)
         out = tmp / f'{name}_out{k + 1}'
         measured = [a for b in bags for a in ('--measured', str(b))]
+        t0 = time.perf_counter()
         proc = subprocess.run(
             [*GAP, 'run', *measured, '--out', str(out), *opts], capture_output=True, text=True
         )
+        wall = time.perf_counter() - t0
         if proc.returncode != 0:
             steps.append({'sessions': len(bags), 'stop': proc.stderr.strip().splitlines()[-1]})
             break
@@ -195,6 +197,7 @@ def deciding(
                 'named': named,
                 'ambiguous': rep['ambiguous_effects'],
                 'verdict': 'ambiguous' if rep['ambiguous_effects'] else judged(named, truth_eff),
+                'wall_s': wall,
             }
         )
         if rep['outcome'] != 'ambiguous':
