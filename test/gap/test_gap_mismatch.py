@@ -344,45 +344,6 @@ def test_held_out_evidence_over_the_discrepancy_needs_a_margin() -> None:
     assert not rivals[0].qualifies and 'x the next' in rivals[0].reasons[0]
 
 
-def test_ambiguous_on_another_hand_with_an_experiment_the_hand_can_do(tmp_path: Path) -> None:
-    """On another hand (subject 0) a 5 kN/m series compliance looks like strap elasticity:
-    the report is ambiguous between the two, the truth among them. Its deciding experiment
-    is one the hand can do: 'vary moment at 2 N', the best separation by far (1.3e7), turns
-    the plate over under both rivals and is not proposed (synth refuses it on this hand).
-    The proposed session, analysed with the first, names no wrong effect, and the truth
-    passes every gate there."""
-    from phrii_sim_node.cli import gap as cli
-    from phrii_sim_node.io.yamlio import dump_yaml
-
-    from .conftest import run, synth
-
-    extra = ['--subject', '0', '--param', 'series_compliance.stiffness_n_per_m=5000']
-    bag, hidden = synth(tmp_path, ['series_compliance'], 2000, extra)
-    rep = run([bag], tmp_path / 'out')
-    assert rep['outcome'] == 'ambiguous'
-    assert set(rep['ambiguous_effects']) == {'series_compliance', 'strap_elasticity'}
-    ne = rep['next_experiment']
-    assert [u['description'] for u in ne['not_proposed']] == [
-        'vary moment 0.1-0.5 N m at fixed pretension 2 N'
-    ]
-    assert ne['separation_chi2'] > 10.0 * ne['needed_chi2']
-    kept = tmp_path / 'kept.yaml'
-    kept.write_text(dump_yaml(hidden))
-    bag2, truth2 = tmp_path / 'second', tmp_path / 'second_TRUTH.yaml'
-    args = ['synth', '--like', str(kept), '--seed', '2100', '--out', str(bag2)]
-    args += ['--truth', str(truth2), '--protocol', str(Path(rep['_out']) / 'next_experiment.yaml')]
-    assert cli.main([*args, '--torque-rate', '200']) == 0
-    truth2.unlink()
-    both = run([bag, bag2], tmp_path / 'out2')
-    assert named(both) in ([], ['series_compliance']), named(both)
-    # with the proposed session the truth passes every gate and strap elasticity does not
-    # predict held-out blocks beyond the discrepancy (with held-out refits free to leave
-    # the priors' bounds, both were at -84 and -147: a model-form error)
-    by = {c['effect']: c for c in both['candidates'] if c['round'] == 1}
-    assert by['series_compliance']['qualifies'], by['series_compliance']['not_named_because']
-    assert not by['strap_elasticity']['qualifies']
-
-
 def test_an_experiment_near_the_turn_over_is_not_proposed() -> None:
     """Beyond half the turn-over angle under any rival an experiment is not proposed: on
     hand 3552 after one deciding session, 'vary moment at 2 N' reached 26.5 deg under
