@@ -158,6 +158,7 @@ def deciding(
     Each step's outcome is kept; the loop ends at the first outcome that is not ambiguous,
     or when no experiment is proposed or synth refuses it (the plate turned over)."""
     like = tmp / f'{name}_LIKE.yaml'
+    like.write_text(hidden)  # synth reads it; the runs never do
     bags = [bag]
     steps: list[dict[str, Any]] = []
     for k in range(1, DECIDE + 1):
@@ -167,11 +168,9 @@ def deciding(
             steps.append({'sessions': len(bags), 'stop': 'no experiment proposed'})
             break
         nxt, truth = tmp / f'{name}_decide{k}', tmp / f'{name}_decide{k}_TRUTH.yaml'
-        like.write_text(hidden)
         synth = [*GAP, 'synth', '--like', str(like), '--seed', str(seed + 100000 * k)]
         synth += ['--out', str(nxt), '--truth', str(truth), '--protocol', str(proposal)]
         made = subprocess.run([*synth, '--torque-rate', '200'], capture_output=True, text=True)
-        like.unlink()
         truth.unlink(missing_ok=True)  # the run never sees the truth
         if made.returncode != 0:
             steps.append({'sessions': len(bags), 'stop': made.stderr.strip().splitlines()[-1]})
@@ -202,6 +201,7 @@ def deciding(
         )
         if rep['outcome'] != 'ambiguous':
             break
+    like.unlink()
     return steps
 
 
@@ -266,17 +266,8 @@ def rescore(paths: list[str]) -> int:
             bool(good) and bool(rivals_of(good[0], cands, np.zeros(0, dtype=np.int64)))
         )
         hidden = r['hidden']
-        verdict = (
-            'ambiguous'
-            if amb
-            else 'right'
-            if name == hidden
-            else 'wrong'
-            if name
-            else 'ok'
-            if hidden == 'none'
-            else 'missed'
-        )
+        truth_eff = [] if hidden == 'none' else [hidden]
+        verdict = 'ambiguous' if amb else judged([name] if name else [], truth_eff)
         key = f'{r["engine"]} {"null" if hidden == "none" else "effect"} {verdict}'
         counts[key] = counts.get(key, 0) + 1
         why = '; '.join(cands[0].reasons) if cands and not name else ''

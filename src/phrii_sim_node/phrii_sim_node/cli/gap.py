@@ -66,7 +66,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     check_writable_dir(args.out)  # before the fit, not after it
     config = Path(args.model) if args.model else default_model_config()
-    net = load_network(config)
+    net = configured = load_network(config)  # before any anatomy
     subject = None
     if args.anatomy:
         anat = load_anatomy(args.anatomy)
@@ -97,7 +97,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             and (anat.sd_centre_m or anat.sd_hand_scale)
         ):
             extra_an['sensitivity'] = anatomy_sensitivity(
-                load_network(config), anat, sessions, res, Options(jobs=args.jobs)
+                configured, anat, sessions, res, Options(jobs=args.jobs)
             )
         extra['anatomy'] = extra_an
     if res.ambiguous and res.selected[-1:] != [args.pick]:
