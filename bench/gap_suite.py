@@ -12,6 +12,8 @@ Prints one row per session and the counts (false positives, right names, wrong n
         --base 1130 --hands 5            # one effect at one magnitude on 5 other hands
     .venv/bin/python bench/gap_suite.py --anatomy-sd 0.0005 0.01 --decide 2 ...
         # and after an ambiguous outcome, up to 2 deciding sessions (synth --like)
+    .venv/bin/python bench/gap_suite.py --detectable PLAN/power.json --engine core ...
+        # each effect at a magnitude plan --subjects calls detectable (issue 13, item 5)
 
 ``--base`` offsets every seed, so a reviewer can run sessions this project never saw.
 ``--rescore`` applies the current naming rule (``workflow.apply_gates``) to the round-1
@@ -48,6 +50,67 @@ MODEL: list[str] = []  # --model: the analysis network (default: the shipped one
 ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
 DECIDE = 0  # --decide: deciding sessions written and analysed after an ambiguous outcome
+#: --detectable: per effect (parameter, plan's smallest detectable level on other hands, its
+#: strongest level detectable there, 'above' or 'below'); None: not given
+DETECTABLE: dict[str, tuple[str, float, float, str]] | None = None
+DETECTABLE_ENGINE = 'core'  # the truth plan --subjects drew the other hands with
+
+
+def detectable_ranges(power: Path) -> dict[str, tuple[str, float, float, str]]:
+    """The magnitudes ``plan --subjects`` calls detectable on other hands, per effect:
+    from its smallest detectable level to the strongest level detectable on as many hands
+    (a level where some hands' plates turn over is not counted). An effect detectable at
+    no level is left out."""
+    from phrii_sim_node.gap.experiment import SUBJECT_QUANTILE
+
+    global DETECTABLE_ENGINE
+    try:
+        others = json.loads(power.read_text())['other_subjects']
+        effects, DETECTABLE_ENGINE = others['effects'], others['engine']
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise SystemExit(
+            f'--detectable {power}: not a power.json of plan --subjects ({err})'
+        ) from None
+    out = {}
+    for e, v in effects.items():
+        if v.get('smallest_detectable') is None:
+            continue
+        p = v['parameter']
+        ok = [
+            float(lv[p])
+            for lv in v['levels']
+            if lv['detectable_on'] >= SUBJECT_QUANTILE and not lv.get('turned_over_on')
+        ]
+        strongest = max(ok) if v['direction'] == 'above' else min(ok)
+        out[e] = (p, float(v['smallest_detectable']), strongest, v['direction'])
+    return out
+
+
+def detectable_param(effect: str, engine: str, seed: int) -> list[str]:
+    """--param of a session with ``effect`` hidden at a magnitude plan calls detectable:
+    drawn log-uniformly in that range, seeded by the session."""
+    import numpy as np
+
+    if DETECTABLE is None or effect not in DETECTABLE or engine != DETECTABLE_ENGINE:
+        return []
+    p, lo, hi, _ = DETECTABLE[effect]
+    u = np.random.default_rng([seed, 13]).uniform()
+    return ['--param', f'{effect}.{p}={float(np.exp(np.log(lo) + u * np.log(hi / lo))):.6g}']
+
+
+def is_detectable(row: dict[str, Any]) -> bool | None:
+    """Whether a session's hidden effect is at a magnitude plan calls detectable (None:
+    no --detectable given, nothing hidden, or another truth than plan's)."""
+    from phrii_sim_node.io.yamlio import load_yaml
+
+    effect = row['hidden']
+    if DETECTABLE is None or effect == 'none' or row['engine'] != DETECTABLE_ENGINE:
+        return None
+    if effect not in DETECTABLE:
+        return False
+    p, lo, _, direction = DETECTABLE[effect]
+    v = float(load_yaml(row['truth'])['effects'][effect][p])
+    return v >= lo if direction == 'above' else v <= lo
 
 
 def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[str, Any]:
@@ -56,6 +119,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
     eff = ['--effect', effect]
     synth = [*GAP, 'synth', *eff, '--seed', str(seed), '--subject', str(seed)]
     synth += ['--engine', engine, '--protocol', protocol, '--torque-rate', '200', *PARAM]
+    synth += detectable_param(effect, engine, seed) if not PARAM else []
     kept = KEEP / name if KEEP else None
     if kept is not None and (kept / 'TRUTH.yaml').exists():
         bag, hidden = kept / 'bag', (kept / 'TRUTH.yaml').read_text()  # a kept session
@@ -89,7 +153,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
     extra: dict[str, Any] = {}
     if DECIDE and rep.get('outcome') == 'ambiguous':
         extra['deciding'] = deciding(tmp, name, bag, hidden, opts, out, seed, truth_eff)
-    return {
+    row = {
         **extra,
         'name': name,
         'engine': engine,
@@ -134,12 +198,32 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
         ],
         'free_priors': rep.get('free_priors'),
     }
+    return {**row, 'detectable': is_detectable(row)}
 
 
 def judged(named: list[str], truth_eff: list[str]) -> str:
     if named:
         return 'right' if named == truth_eff else 'wrong'
     return 'missed' if truth_eff else 'ok'
+
+
+def final(row: dict[str, Any]) -> str:
+    """A row's verdict after its deciding sessions ('ambiguous' if it stayed so)."""
+    steps = [s for s in row.get('deciding', []) if 'verdict' in s]
+    if steps:
+        return str(steps[-1]['verdict'])
+    return 'ambiguous' if row['ambiguous'] else str(row['verdict'])
+
+
+def tally(rows: list[dict[str, Any]]) -> str:
+    """Right, wrong, ambiguous and not named, in one session and after the deciding ones."""
+    one = [r['verdict'] if not r['ambiguous'] else 'ambiguous' for r in rows]
+    fin = [final(r) for r in rows]
+    return (
+        f'{one.count("right")} of {len(rows)} right in one session '
+        f'({one.count("ambiguous")} ambiguous), {fin.count("right")} with the deciding '
+        f'sessions ({fin.count("ambiguous")} ambiguous); {fin.count("wrong")} wrong'
+    )
 
 
 def deciding(
@@ -223,6 +307,41 @@ def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
     return dump_yaml(measured_anatomy(net, scale, int(t['seed']), sd_centre_m, sd_scale).as_dict())
 
 
+def tally_files(paths: list[str]) -> int:
+    """Per suite JSON: nulls named and effects right (with --detectable, split by whether
+    plan calls the hidden magnitude detectable), after the deciding sessions too."""
+    every: list[dict[str, Any]] = []
+    for path in paths:
+        rows = [r for r in json.loads(Path(path).read_text()) if 'error' not in r]
+        every += rows
+        print(f'{path}:')
+        for engine in sorted({r['engine'] for r in rows}):
+            mine = [r for r in rows if r['engine'] == engine]
+            nulls = [final(r) for r in mine if r['hidden'] == 'none']
+            print(
+                f'  {engine} nulls: {nulls.count("wrong")} of {len(nulls)} named '
+                f'({nulls.count("ambiguous")} ambiguous after the deciding sessions)'
+            )
+            effs = [r for r in mine if r['hidden'] != 'none']
+            print(f'  {engine} effects: {tally(effs)}')
+            if DETECTABLE is not None:
+                at = [r for r in effs if is_detectable(r)]
+                if engine == DETECTABLE_ENGINE:
+                    print(f'  {engine} effects at magnitudes plan calls detectable: {tally(at)}')
+    if len(paths) > 1:
+        print('all:')
+        effs = [r for r in every if r['hidden'] != 'none' and r['engine'] == 'core']
+        print(f'  core effects: {tally(effs)}')
+        if DETECTABLE is not None:
+            at = [r for r in effs if is_detectable(r)]
+            print(f'  core effects at magnitudes plan calls detectable: {tally(at)}')
+            for e in EFFECTS:
+                mine = [r for r in at if r['hidden'] == e]
+                if mine:
+                    print(f'    {e}: {tally(mine)}')
+    return 0
+
+
 def rescore(paths: list[str]) -> int:
     """Round 1 of each kept suite row judged again by the current rule."""
     import numpy as np
@@ -289,6 +408,7 @@ def main() -> int:
     ap.add_argument('--keep', help='keep the sessions here (and re-use those kept)')
     ap.add_argument('--jobs', type=int, default=1, help='--jobs of each run')
     ap.add_argument('--rescore', nargs='+', help='re-apply the rule to these suite JSONs')
+    ap.add_argument('--tally', nargs='+', help='count the outcomes kept in these suite JSONs')
     ap.add_argument('--model', help='analysis network YAML (default: the shipped one)')
     ap.add_argument(
         '--anatomy-sd',
@@ -306,6 +426,12 @@ def main() -> int:
     )
     ap.add_argument('--hands', type=int, default=5, help='hands for --hide')
     ap.add_argument(
+        '--detectable',
+        metavar='POWER_JSON',
+        help='hide each effect at a magnitude plan --subjects (its power.json) calls '
+        'detectable on other hands; the rest as drawn, and marked so',
+    )
+    ap.add_argument(
         '--decide',
         type=int,
         default=0,
@@ -314,9 +440,12 @@ def main() -> int:
         'analyse the sessions together, up to K times',
     )
     args = ap.parse_args()
+    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE
+    DETECTABLE = detectable_ranges(Path(args.detectable)) if args.detectable else None
     if args.rescore:
         return rescore(args.rescore)
-    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE
+    if args.tally:
+        return tally_files(args.tally)
     DECIDE = args.decide
     ANATOMY_SD = tuple(args.anatomy_sd) if args.anatomy_sd else None
     KEEP = Path(args.keep) if args.keep else None
@@ -362,6 +491,13 @@ def main() -> int:
         f'{sum(r["verdict"] == "missed" for r in effs)} not named; '
         f'{len(rows) - len(ok)} errors'
     )
+    if DETECTABLE is not None:
+        at = [r for r in effs if r['detectable']]
+        print(f'at magnitudes plan calls detectable: {tally(at)}')
+        print(
+            f'at magnitudes it does not (as drawn): '
+            f'{tally([r for r in effs if r["detectable"] is False])}'
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + '\n')
     return 0

@@ -359,3 +359,68 @@ def test_gauss_newton_step_keeps_parameters_in_their_bounds() -> None:
         cost, best = np.sum((a @ d + b) ** 2), np.sum((a @ ref + b) ** 2)
         assert cost <= best * (1 + 1e-10)
     assert bounded > 50  # the bounds were active in most draws
+
+
+def test_the_suite_hides_effects_where_plan_calls_them_detectable(tmp_path: Path) -> None:
+    """bench/gap_suite.py --detectable: magnitudes drawn inside the range plan --subjects
+    calls detectable (levels where plates turn over not counted), judged by the truth."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        'gap_suite', Path(__file__).parents[2] / 'bench' / 'gap_suite.py'
+    )
+    assert spec is not None and spec.loader is not None
+    suite = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(suite)
+
+    def level(v: float, on: float, over: float = 0.0) -> dict[str, Any]:
+        return {'k': v, 'detectable_on': on, 'turned_over_on': over}
+
+    power = {
+        'other_subjects': {
+            'engine': 'core',
+            'effects': {
+                'series_compliance': {
+                    'parameter': 'k',
+                    'direction': 'below',
+                    'smallest_detectable': 17000.0,
+                    'levels': [
+                        level(30000.0, 0.2),
+                        level(17000.0, 0.8),
+                        level(9000.0, 1.0),
+                        level(5000.0, 0.8, 0.2),
+                    ],
+                },
+                'tissue_strain_stiffening': {
+                    'parameter': 'k',
+                    'direction': 'above',
+                    'smallest_detectable': None,
+                    'levels': [level(2.0, 0.2), level(8.0, 0.4)],
+                },
+            },
+        }
+    }
+    path = tmp_path / 'power.json'
+    path.write_text(json.dumps(power))
+    suite.DETECTABLE = suite.detectable_ranges(path)
+    assert suite.DETECTABLE == {'series_compliance': ('k', 17000.0, 9000.0, 'below')}
+    drawn = []
+    for seed in range(40):
+        arg = suite.detectable_param('series_compliance', 'core', seed)
+        assert arg[0] == '--param' and arg[1].startswith('series_compliance.k=')
+        drawn.append(float(arg[1].split('=')[1]))
+    assert 9000.0 <= min(drawn) < max(drawn) <= 17000.0
+    assert suite.detectable_param('tissue_strain_stiffening', 'core', 0) == []
+    assert suite.detectable_param('series_compliance', 'winkler', 0) == []
+
+    def row(effect: str, value: float, engine: str = 'core') -> dict[str, Any]:
+        truth = f'effects:\n  {effect}: {{k: {value}}}\n'
+        return {'hidden': effect, 'engine': engine, 'truth': truth}
+
+    assert suite.is_detectable(row('series_compliance', 16000.0)) is True
+    assert suite.is_detectable(row('series_compliance', 19000.0)) is False
+    assert suite.is_detectable(row('tissue_strain_stiffening', 8.0)) is False
+    assert suite.is_detectable(row('series_compliance', 9000.0, 'winkler')) is None
+    assert suite.is_detectable({'hidden': 'none', 'engine': 'core', 'truth': ''}) is None
+    with pytest.raises(SystemExit, match=r'not a power\.json of plan --subjects'):
+        suite.detectable_ranges(tmp_path / 'missing.json')
