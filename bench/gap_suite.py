@@ -189,6 +189,8 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
                     'at_bound',
                     'open_profile',
                     'bootstrap_inclusion',
+                    'mimicked_by_mismatch',
+                    'refined_from_chi2',
                     'not_named_because',
                     'params',
                     'qualifies',
@@ -345,6 +347,7 @@ def tally_files(paths: list[str]) -> int:
 def rescore(paths: list[str]) -> int:
     """Round 1 of each kept suite row judged again by the current rule."""
     import numpy as np
+    from phrii_sim_node.gap import catalogue
     from phrii_sim_node.gap.fit import Fit
     from phrii_sim_node.gap.workflow import (
         Candidate,
@@ -374,6 +377,7 @@ def rescore(paths: list[str]) -> int:
             k.discrepancy_scale, k.inclusion = c['discrepancy_scale'], c['bootstrap_inclusion']
             k.misfit_p, k.at_bound = c.get('misfit_p', 0.0), c['at_bound']
             k.open_profile = c['open_profile']
+            k.mimicked = catalogue.mimicked(c['effect'], c['params'])
             k.stats = c.get('chi2_statistics') or {}
             cands.append(k)
         cands.sort(key=lambda c: -c.evidence)

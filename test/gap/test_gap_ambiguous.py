@@ -83,8 +83,11 @@ def test_reported_ambiguous_not_guessed(case: dict[str, Any]) -> None:
     assert rep['augmented_config'] is None
     assert not (Path(rep['_out']) / 'augmented_model.yaml').exists()
     scores = {c['effect']: c for c in rep['candidates']}
-    for e in (STIFF, COCON):
-        assert scores[e]['qualifies']
+    assert scores[STIFF]['qualifies']
+    # co-contraction fits 0.0005 m/N m, as weak as another hand's mismatch mimics
+    # (catalogue.MISMATCH_MIMICS): still a rival, never a name
+    why = scores[COCON]['not_named_because']
+    assert scores[COCON]['qualifies'] or all('mismatch mimics' in r for r in why), why
     assert abs(scores[STIFF]['delta_bic'] - scores[COCON]['delta_bic']) < 10.0
     assert 'ambiguous' in rep['rounds'][-1]['note']
 

@@ -300,6 +300,56 @@ def test_a_complete_runner_up_makes_the_best_a_guess() -> None:
     assert rivals_of(near[0], near, blocks) == []
 
 
+def test_two_complete_explanations_at_the_noise_are_rivals() -> None:
+    """Two candidates that each bring the model to the noise and pass every gate are rivals
+    within the lead's factor (a null of another hand, 7100: slip 219 named, co-contraction
+    191 qualifying too); beyond it the best is named."""
+    from phrii_sim_node.gap.workflow import LEAD, apply_gates, rivals_of
+
+    blocks = np.zeros(3, dtype=np.int64)
+    close = [_cand('slip', 219.0, 0.99, 0.0, 684.0), _cand('cc', 191.0, 0.94, 0.0, 524.0)]
+    apply_gates(close)
+    assert close[0].qualifies and close[1].qualifies
+    assert rivals_of(close[0], close, blocks) == [close[1]]
+    clear = [_cand('slip', 219.0, 0.99, 0.0), _cand('cc', 0.95 * 219.0 / LEAD, 0.94, 0.0)]
+    apply_gates(clear)
+    assert clear[1].qualifies and rivals_of(clear[0], clear, blocks) == []
+
+
+def test_an_effect_no_stronger_than_another_hands_mismatch_is_not_named() -> None:
+    """catalogue.MISMATCH_MIMICS: on nulls of other hands series compliance was named at
+    35-42 kN/m and slip at mu 0.83; such a fit only absorbs misfit. Right names (series
+    26 kN/m, slip 0.42, co-contraction 0.0017 m/N m) pass; relaxation has no such level."""
+    from phrii_sim_node.gap.catalogue import MISMATCH_MIMICS, mimicked
+    from phrii_sim_node.gap.workflow import apply_gates
+
+    assert mimicked('series_compliance', {'stiffness_n_per_m': 42020.0})
+    assert mimicked('interface_slip', {'mu': 0.83})
+    assert mimicked('co_contraction_thickening', {'gain_m_per_nm': 6e-4})
+    for effect, values in (
+        ('series_compliance', {'stiffness_n_per_m': 26119.0}),
+        ('interface_slip', {'mu': 0.419}),
+        ('strap_elasticity', {'stiffness_n_per_m': 9978.0}),
+        ('co_contraction_thickening', {'gain_m_per_nm': 0.0017}),
+        ('viscoelastic_relaxation', {'stiffness_ratio': 0.01, 'tau_s': 0.5}),
+        ('tissue_strain_stiffening', {'onset_strain': 0.2, 'ratio': 1.1}),
+    ):
+        assert mimicked(effect, values) == '', effect
+    # the levels lie between what the suites named right and what nulls reached
+    assert 2.7e4 < MISMATCH_MIMICS['series_compliance'][1] < 3.5e4
+    assert 0.42 < MISMATCH_MIMICS['interface_slip'][1] < 0.7
+    c = _cand('series', 294.0, 0.79, 0.38, 245.0, 0.78)
+    apply_gates([c])
+    assert c.qualifies
+    c = _cand('series', 294.0, 0.79, 0.38, 245.0, 0.78)
+    c.mimicked = mimicked('series_compliance', {'stiffness_n_per_m': 42020.0})
+    apply_gates([c])
+    assert not c.qualifies and c.reasons == [
+        "as weak as another hand's mismatch mimics (stiffness_n_per_m 4.2e+04, no stronger "
+        'than 3.38e+04)'
+    ]
+
+
 def test_partial_share_and_rivals() -> None:
     """A partial explanation is named when it removes most of what model + discrepancy
     leave and predicts held-out blocks beyond it strongly (relaxation on subject 554:

@@ -131,6 +131,33 @@ MAGNITUDE: dict[str, Magnitude] = {
 # it leaves the shipped plate on the hand on 'short' (a softer series compliance than about
 # 4 kN/m, or strap than about 2.5 kN/m, turns it over at 3 N and +0.5 N m: runner.turned_over)
 
+#: The weakest magnitudes another hand's own model-form error mimics: at these levels
+#: ``plan --subjects 5 --anatomy-sd 0.0005 0.01`` on 'short' found the effect detectable on
+#: at most 1 of 5 other hands (on 4 or 5 of 5 at the next level of its grid; docs/gap.md,
+#: session 11). A fit this weak is not named: on 30 nulls of other hands, with their
+#: anatomy, series compliance was named at 35 and 42 kN/m and slip at mu 0.83, where no
+#: right name had been weaker than 26 kN/m or mu 0.42. No level for relaxation (detectable
+#: on 4 of 5 at the weakest tried, ratio 0.45) or stiffening (on at most 1 of 5 at every
+#: level on other hands, yet from ratio 1.48 on the shipped hand).
+MISMATCH_MIMICS: dict[str, tuple[str, float]] = {
+    'interface_slip': ('mu', 0.602),
+    'series_compliance': ('stiffness_n_per_m', 3.38e4),
+    'strap_elasticity': ('stiffness_n_per_m', 1.50e4),
+    'co_contraction_thickening': ('gain_m_per_nm', 9.0e-4),
+}
+
+
+def mimicked(effect: str, values: Mapping[str, float]) -> str:
+    """Why a fit of ``effect`` (its parameters by name) is no stronger than another
+    hand's mismatch mimics (:data:`MISMATCH_MIMICS`); '' when it is stronger."""
+    if effect not in MISMATCH_MIMICS:
+        return ''
+    p, level = MISMATCH_MIMICS[effect]
+    mag = MAGNITUDE[effect]
+    v = float(values[p])
+    weak = v <= level if mag.strong > mag.off else v >= level
+    return f'{p} {v:.3g}, no stronger than {level:.3g}' if weak else ''
+
 
 def names() -> tuple[str, ...]:
     return tuple(EFFECTS)

@@ -125,6 +125,8 @@ def build_report(
                     'bootstrap_inclusion': c.inclusion,
                     'at_bound': c.at_bound,
                     'open_profile': c.open_profile,
+                    'mimicked_by_mismatch': c.mimicked,
+                    'refined_from_chi2': c.refined_from,
                     'absorbs_misfit': c.absorbs,
                     'not_named_because': c.reasons,
                 }

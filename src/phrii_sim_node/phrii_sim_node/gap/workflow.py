@@ -100,6 +100,8 @@ class Candidate:
     stats: dict[str, float] = field(default_factory=dict)
     profile: dict[str, list[float]] = field(default_factory=dict)  # tempered rises per side
     at_bound: list[str] = field(default_factory=list)
+    mimicked: str = ''  # as weak as another hand's mismatch mimics (catalogue.mimicked)
+    refined_from: float | None = None  # the chi-square of a fit the profile found short
     open_profile: list[str] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)  # why it is not named
     short_of_lead: bool = False  # among its reasons: it does not lead the others (LEAD)
@@ -458,6 +460,7 @@ def at_least_off(net: Network, sessions: list[Session], f: Fit, effect: str, cur
 #: fractions of the way from the fit to a search bound (transformed) where the profile is
 #: evaluated, nearest first; a side closes at the first that rises by PROFILE_CHI2
 PROFILE_GRID = (0.25, 0.5, 1.0)
+REFINE_NFEV = 3  # the refit of a fit the profile found short of its optimum (Options.max_nfev)
 
 
 def profile_open(
@@ -467,6 +470,7 @@ def profile_open(
     effect: str,
     phi: float,
     rises: dict[str, list[float]] | None = None,
+    better: list[tuple[float, FloatArray]] | None = None,
 ) -> list[str]:
     """The effect's parameters whose profile stays within PROFILE_CHI2 (tempered by
     ``phi``) of the fit all the way to a search bound: the model on a coarse grid towards
@@ -481,7 +485,9 @@ def profile_open(
     open.) A point whose model needs the core's slow settling counts as a rise (the model
     is far from the data there): the bounds alone took 120 s each on a 136 s session.
     ``rises`` (when given) receives the tempered rises, per parameter and side
-    ('param@lower'), and the linear predictions ('param@lower:linear')."""
+    ('param@lower'), and the linear predictions ('param@lower:linear'); ``better`` the
+    chi-square and point of every model run below the fit by more than PROFILE_CHI2 (the
+    fit stopped short of its optimum)."""
     obj = Objective(net, sessions, f.params, f.effects)
     obj.fallbacks = False
     n_p = len(f.params)
@@ -502,6 +508,8 @@ def profile_open(
                 step, *_ = np.linalg.lstsq(f.jac[:, others], -z, rcond=None)
                 r = z + f.jac[:, others] @ step
                 rise = (float(z @ z) - f.chi2) / phi
+                if better is not None and rise <= -PROFILE_CHI2:
+                    better.append((float(z @ z), x.copy()))
                 if rise >= PROFILE_CHI2:
                     # only a rise can be undone by the step: otherwise the lower of the
                     # two is below the threshold whatever the model gives after it
@@ -511,6 +519,8 @@ def profile_open(
                     x2[j] = x[j]
                     z2 = obj(x2)
                     rise = min(rise, (float(z2 @ z2) - f.chi2) / phi)
+                    if better is not None and rise <= -PROFILE_CHI2:
+                        better.append((float(z2 @ z2), x2.copy()))
                 if rises is not None:
                     rises.setdefault(key, []).append(rise)
                     rises.setdefault(key + ':linear', []).append((float(r @ r) - f.chi2) / phi)
@@ -531,10 +541,13 @@ def judge(
     effect: str,
     misfit_p: float,
     rng: np.random.Generator,
+    refine: bool = True,
 ) -> Candidate:
     """Score a candidate against the null (current model + discrepancy): every statistic
     of the rule is computed (so that the suite can calibrate it), then the gates are
-    applied by :func:`apply_gates` once the round's rivals are known."""
+    applied by :func:`apply_gates` once the round's rivals are known. A fit the profile
+    finds short of its optimum (a point below it by more than PROFILE_CHI2) is fitted
+    again from the lowest such point, and that fit is scored (once, ``refine``)."""
     dbic = f.bic - current.bic
     cand = Candidate(effect, f, dbic, cv_gain_se(current, f), False)
     if f.failed:
@@ -569,6 +582,7 @@ def judge(
         'base_heldout_chi2_disc': float(cv_null @ cv_null),
     }
     cand.share_disc = disc.share_beyond(cand.stats)
+    cand.mimicked = catalogue.mimicked(effect, f.effect_params(effect))
     if cand.evidence <= BIC_MARGIN:
         return cand
     rep = param_report(f)
@@ -576,7 +590,18 @@ def judge(
         k.split('.', 1)[1] for k, v in rep.items() if k.startswith(effect + '.') and v['at_bound']
     ]
     cand.inclusion = disc.inclusion(current, f, blocks, BIC_MARGIN, rng)
-    cand.open_profile = profile_open(net, sessions, f, effect, phi, cand.profile)
+    better: list[tuple[float, FloatArray]] = []
+    cand.open_profile = profile_open(net, sessions, f, effect, phi, cand.profile, better)
+    if better and refine:
+        # the short fit stopped before its optimum (co-contraction hidden on another hand,
+        # seed 7351: 0.00578 fitted, 109 tempered units lower at 0.0069, the profile 'open')
+        x = min(better, key=lambda b: b[0])[1]
+        start = {p.name: p.from_x(float(v)) for p, v in zip(f.params, x, strict=True)}
+        again = fit(net, sessions, f.params, f.effects, start, REFINE_NFEV)
+        if not again.failed and again.chi2 < f.chi2:
+            out = judge(net, sessions, current, again, effect, misfit_p, rng, refine=False)
+            out.refined_from = f.chi2
+            return out
     return cand
 
 
@@ -600,6 +625,8 @@ def apply_gates(cands: list[Candidate]) -> None:
             )
         if c.at_bound:
             c.reasons.append(f'at a search bound: {", ".join(c.at_bound)}')
+        if c.mimicked:
+            c.reasons.append(f"as weak as another hand's mismatch mimics ({c.mimicked})")
         if c.inclusion is not None and c.inclusion < INCLUSION:
             c.reasons.append(f'bootstrap inclusion {c.inclusion:.2f} < {INCLUSION:g}')
         if c.open_profile:
@@ -647,7 +674,10 @@ def rivals_of(
     the lead; the ambiguous test's two sessions: stiffening chi-square 372 on 331 dof,
     co-contraction 422, p 6e-4). The best is not held to the stricter p-value: on another
     hand (4704, strap 4.49 kN/m) strap elasticity fitted to 224 on 157 dof (p 3e-4) and
-    series compliance, at 6567, would have made it a guess."""
+    series compliance, at 6567, would have made it a guess. Nor is the lead gate's
+    2.5 x applied only to misfitting candidates: a runner-up that passes every gate at
+    the noise within that factor of the best is a second complete explanation (a null on
+    another hand, seed 7100: slip 219 named, co-contraction 191 qualifying too)."""
     at_noise = best.discrepancy_scale == 0.0
     return [
         c
@@ -656,6 +686,7 @@ def rivals_of(
         and not c.fit.failed
         and (
             (c.only_short_of_lead and not (at_noise and misfits(c)))
+            or (c.qualifies and LEAD * c.evidence > best.evidence)
             or (
                 c.evidence > BIC_MARGIN
                 and best.evidence - c.evidence < AMBIGUITY_BIC
