@@ -16,7 +16,7 @@ from phrii_sim_node.core.model import compile_model
 from phrii_sim_node.core.network import EFFECTS
 from phrii_sim_node.gap import data, runner, synth
 from phrii_sim_node.io import session
-from phrii_sim_node.io.config import load_network
+from phrii_sim_node.io.config import default_model_config, load_network
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config' / 'maestro_index.yaml'
@@ -424,3 +424,30 @@ def test_the_suite_hides_effects_where_plan_calls_them_detectable(tmp_path: Path
     assert suite.is_detectable({'hidden': 'none', 'engine': 'core', 'truth': ''}) is None
     with pytest.raises(SystemExit, match=r'not a power\.json of plan --subjects'):
         suite.detectable_ranges(tmp_path / 'missing.json')
+
+
+def test_a_fit_its_profile_finds_short_is_refitted(tmp_path: Path) -> None:
+    """workflow.judge: a candidate fit stopped far from its optimum (co-contraction 0.005
+    m/N m hidden, one evaluation at 0.002) has profile points well below it; it is fitted
+    again from the lowest one, and that fit, near the truth, is the one scored."""
+    from phrii_sim_node.gap import workflow as wf
+    from phrii_sim_node.gap.fit import fit
+
+    e = 'co_contraction_thickening'
+    bag = tmp_path / 'bag'
+    args = ['synth', '--effect', e, '--param', f'{e}.gain_m_per_nm=0.005', '--seed', '11']
+    args += ['--torque-rate', '200', '--out', str(bag), '--truth', str(tmp_path / 'T.yaml')]
+    assert cli.main(args) == 0
+    net = load_network(default_model_config())
+    sessions = cli.load_sessions(net, [str(bag)])
+    base = wf.fit_variant(net, sessions, (), {}, None, 40, tight=True)
+    params = wf.params_for(net, (e,))
+    start = {p.name: base.values.get(p.name, p.nominal) for p in params}
+    start[f'{e}.gain_m_per_nm'] = 0.002
+    short = fit(net, sessions, params, (e,), start, 1)
+    cand = wf.judge(net, sessions, base, short, e, 0.0, np.random.default_rng(0))
+    assert cand.refined_from == short.chi2
+    assert cand.fit.chi2 < 0.1 * short.chi2
+    assert cand.fit.effect_params(e)['gain_m_per_nm'] == pytest.approx(0.005, rel=0.1)
+    once = wf.judge(net, sessions, base, short, e, 0.0, np.random.default_rng(0), refine=False)
+    assert once.refined_from is None and once.fit is short and once.profile

@@ -2,7 +2,8 @@
 
     phrii-gap run --measured BAG [--measured BAG2] [--model CONFIG] --out DIR [--pick NAME]
     phrii-gap synth --effect NAME|none [--effect NAME2] [--param NAME.P=V] --seed S
-                    --out BAG --truth TRUTH.yaml [--protocol maestro|short|tiny|steps|single|FILE]
+                    --out BAG --truth TRUTH.yaml
+                    [--protocol maestro|full|short|low|tiny|steps|single|FILE]
                     [--noise-rotation RAD] [--noise-position M]
     phrii-gap synth --like TRUTH.yaml --seed S --out BAG --truth TRUTH2.yaml --protocol P
     phrii-gap plan --model CONFIG --protocol P [--effect NAME] [--out DIR]

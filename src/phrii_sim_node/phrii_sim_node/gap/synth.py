@@ -53,13 +53,18 @@ class SynthOptions:
 
 def protocol_named(spec: str) -> ses.Protocol:
     """'maestro' (paper Experiment 1), 'full' (136 s, four pretension blocks), 'short' (a
-    small session for tests), 'tiny' (half of 'short', at 5 N), 'steps' ('short' without
-    its ramps), 'single' (extension steps at one pretension), or a YAML file
-    {segments: [...]}."""
+    small session for tests), 'low' ('short' at 0.5, 2 and 8 N: a block where the tissue
+    stays below stiffening's onset strain), 'tiny' (half of 'short', at 5 N), 'steps'
+    ('short' without its ramps), 'single' (extension steps at one pretension), or a YAML
+    file {segments: [...]}."""
     if spec == 'maestro':
         return ses.maestro_protocol()
     if spec == 'short':
         return ses.maestro_protocol(pretensions=(3.0, 8.0), torques=(0.25, 0.5), hold=0.8, ramp=1.0)
+    if spec == 'low':
+        return ses.maestro_protocol(
+            pretensions=(0.5, 2.0, 8.0), torques=(0.25, 0.5), hold=0.8, ramp=1.0
+        )
     if spec == 'full':
         # the 136 s session of issue 13: four pretension blocks of steps both ways, a ramp
         return ses.maestro_protocol(pretensions=(2.0, 4.0, 6.0, 8.0), hold=2.0, ramp=4.0)
@@ -75,7 +80,7 @@ def protocol_named(spec: str) -> ses.Protocol:
         return ses.Protocol(tuple(segs))
     p = Path(spec)
     if not p.is_file():
-        msg = f'protocol "{spec}": not maestro|full|short|tiny|steps|single and no such file'
+        msg = f'protocol "{spec}": not maestro|full|short|low|tiny|steps|single and no such file'
         raise GapConfigError(msg)
     try:
         doc = load_yaml(p.read_text())
