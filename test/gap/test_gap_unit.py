@@ -451,3 +451,13 @@ def test_a_fit_its_profile_finds_short_is_refitted(tmp_path: Path) -> None:
     assert cand.fit.effect_params(e)['gain_m_per_nm'] == pytest.approx(0.005, rel=0.1)
     once = wf.judge(net, sessions, base, short, e, 0.0, np.random.default_rng(0), refine=False)
     assert once.refined_from is None and once.fit is short and once.profile
+    # stiffening is not refitted, though its profile finds points below the short fit:
+    # nothing bounds what another hand's mismatch mimics of it
+    s = 'tissue_strain_stiffening'
+    sp = wf.params_for(net, (s,))
+    start = {p.name: base.values.get(p.name, p.nominal) for p in sp}
+    start.update({f'{s}.onset_strain': 0.15, f'{s}.ratio': 5.0})
+    sf = fit(net, sessions, sp, (s,), start, 2)
+    stiff = wf.judge(net, sessions, base, sf, s, 0.0, np.random.default_rng(0))
+    assert min(min(v) for v in stiff.profile.values()) < -wf.PROFILE_CHI2
+    assert stiff.refined_from is None and stiff.fit is sf

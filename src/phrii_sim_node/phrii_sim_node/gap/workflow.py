@@ -547,7 +547,8 @@ def judge(
     of the rule is computed (so that the suite can calibrate it), then the gates are
     applied by :func:`apply_gates` once the round's rivals are known. A fit the profile
     finds short of its optimum (a point below it by more than PROFILE_CHI2) is fitted
-    again from the lowest such point, and that fit is scored (once, ``refine``)."""
+    again from the lowest such point, and that fit is scored (once, ``refine``; for the
+    effects of :data:`catalogue.MISMATCH_MIMICS`)."""
     dbic = f.bic - current.bic
     cand = Candidate(effect, f, dbic, cv_gain_se(current, f), False)
     if f.failed:
@@ -592,9 +593,11 @@ def judge(
     cand.inclusion = disc.inclusion(current, f, blocks, BIC_MARGIN, rng)
     better: list[tuple[float, FloatArray]] = []
     cand.open_profile = profile_open(net, sessions, f, effect, phi, cand.profile, better)
-    if better and refine:
+    if better and refine and effect in catalogue.MISMATCH_MIMICS:
         # the short fit stopped before its optimum (co-contraction hidden on another hand,
-        # seed 7351: 0.00578 fitted, 109 tempered units lower at 0.0069, the profile 'open')
+        # seed 7351: 0.00578 fitted, 109 tempered units lower at 0.0069, the profile 'open').
+        # Only where the catalogue bounds what another hand's mismatch mimics: refitted,
+        # stiffening fitted a null of another hand to the noise (6104: 449 -> 226)
         x = min(better, key=lambda b: b[0])[1]
         start = {p.name: p.from_x(float(v)) for p, v in zip(f.params, x, strict=True)}
         again = fit(net, sessions, f.params, f.effects, start, REFINE_NFEV)
