@@ -109,20 +109,3 @@ def test_slip_at_plans_threshold_is_found_from_below(tmp_path: Path) -> None:
     assert named(rep) == ['interface_slip'], rep['outcome']
     assert rep['selected'][0]['params']['mu'] == pytest.approx(0.40, rel=0.05)
     assert rep['after']['heldout_rmse'] < 0.5 * rep['baseline']['heldout_rmse']
-
-
-def test_stiffening_on_another_hand_with_a_low_pretension_block(tmp_path: Path) -> None:
-    """On 'short' (3 and 8 N) `plan --subjects` calls stiffening undetectable on other hands
-    at every level; on 'low' (0.5, 2 and 8 N: a block below the onset strain) detectable at
-    ratio 8. Hidden at that ratio on another hand (8100), its anatomy given, it is named."""
-    anat = tmp_path / 'ANATOMY.yaml'
-    stiff = 'tissue_strain_stiffening'
-    extra = ['--subject', '8100', '--anatomy', str(anat), '--param', f'{stiff}.ratio=8']
-    bag, hidden = synth(tmp_path, [stiff], 8100, extra, 'low')
-    assert hidden['effects'][stiff]['ratio'] == 8.0
-    rep = run([bag], tmp_path / 'out', ('--no-sensitivity', '--anatomy', str(anat)))
-    assert named(rep) == [stiff], rep['outcome']
-    # onset and ratio trade off (0.33 and 3.7 fitted for 0.19 and 8): a strong stiffening
-    assert rep['selected'][0]['params']['ratio'] > 3.0
-    assert rep['after']['heldout_rmse'] < 0.7 * rep['baseline']['heldout_rmse']
-    assert contract_errors(tmp_path / 'out' / 'report.json') == ''

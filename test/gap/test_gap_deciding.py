@@ -54,6 +54,7 @@ def test_the_deciding_experiment_decides_on_another_hand(tmp_path: Path) -> None
     assert contract_errors(both['_out'] + '/report.json') == ''
 
 
+@pytest.mark.gap_slow  # the deciding loop on another hand: the 5152 test above
 def test_ambiguous_on_another_hand_with_an_experiment_the_hand_can_do(tmp_path: Path) -> None:
     """On another hand (subject 0) a 5 kN/m series compliance looks like strap elasticity:
     the report is ambiguous between the two, the truth among them. Its deciding experiment

@@ -79,10 +79,11 @@ def test_two_hidden_effects_both_found(tmp_path: Path) -> None:
 
 
 # seeds 5 and 6 are those where the baseline misfits, 8 had the largest drop (slip); the
-# other six run with PHRII_GAP_SLOW=1 (the mismatched nulls took their time budget)
+# other eight, 6 among them, run with PHRII_GAP_SLOW=1 (the mismatched nulls and the other
+# hands' effects took their time budget)
 @pytest.mark.parametrize(
     'seed',
-    [s if s in (1, 5, 6, 8) else pytest.param(s, marks=pytest.mark.gap_slow) for s in range(1, 11)],
+    [s if s in (5, 8) else pytest.param(s, marks=pytest.mark.gap_slow) for s in range(1, 11)],
 )
 def test_no_effect_hidden_finds_nothing(tmp_path: Path, seed: int) -> None:
     """On 'steps' (the short protocol without its ramps, to keep ten runs cheap)."""
