@@ -13,7 +13,8 @@ from .conftest import contract_errors, named, run, synth
 def test_stiffening_on_another_hand_with_a_low_pretension_block(tmp_path: Path) -> None:
     """On 'short' (3 and 8 N) `plan --subjects` calls stiffening undetectable on other hands
     at every level; on 'low' (0.5, 2 and 8 N: a block below the onset strain) detectable at
-    ratio 8. Hidden at that ratio on another hand (8100), its anatomy given, it is named."""
+    ratio 8. Hidden at that ratio on another hand (8100), its anatomy given, it is named
+    (on all five of 8100-8104 with the ratio searched up to 20: docs/gap.md, session 11)."""
     anat = tmp_path / 'ANATOMY.yaml'
     stiff = 'tissue_strain_stiffening'
     extra = ['--subject', '8100', '--anatomy', str(anat), '--param', f'{stiff}.ratio=8']

@@ -97,7 +97,7 @@ SYNTH_RANGES: dict[str, dict[str, tuple[float, float]]] = {
 #: search ranges of the fits, inside the core's bounds: the solver fails (slowly) on
 #: near-rigid or near-free extremes that no plausible Maestro fitting reaches
 SEARCH: dict[str, dict[str, tuple[float, float]]] = {
-    'tissue_strain_stiffening': {'onset_strain': (0.05, 0.5), 'ratio': (1.0, 10.0)},
+    'tissue_strain_stiffening': {'onset_strain': (0.05, 0.5), 'ratio': (1.0, 20.0)},
     'co_contraction_thickening': {'gain_m_per_nm': (0.0, 0.008)},
     'series_compliance': {'stiffness_n_per_m': (1500.0, 6.0e4)},
     'interface_slip': {'mu': (0.1, 1.5)},
