@@ -468,7 +468,7 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
             "This analysis used the network's own hand. On other hands (SYNTHETIC suites, "
             "docs/gap.md) that hand's geometry made most of the misfit, and strap elasticity "
             'was named on 3 of 65 such hands with nothing hidden; with their measured anatomy '
-            '(`--anatomy`) on none of 95.',
+            '(`--anatomy`) on none of 100.',
             '',
         ]
     if rep.get('next_experiment'):
