@@ -336,8 +336,8 @@ def test_an_effect_no_stronger_than_another_hands_mismatch_is_not_named() -> Non
     ):
         assert mimicked(effect, values) == '', effect
     # the levels lie between what the suites named right and what nulls reached
-    assert 2.7e4 < MISMATCH_MIMICS['series_compliance'][1] < 3.5e4
-    assert 0.42 < MISMATCH_MIMICS['interface_slip'][1] < 0.7
+    assert 2.7e4 < MISMATCH_MIMICS['series_compliance'] < 3.5e4
+    assert 0.42 < MISMATCH_MIMICS['interface_slip'] < 0.7
     c = _cand('series', 294.0, 0.79, 0.38, 245.0, 0.78)
     apply_gates([c])
     assert c.qualifies

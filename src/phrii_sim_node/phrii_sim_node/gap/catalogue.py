@@ -139,11 +139,11 @@ MAGNITUDE: dict[str, Magnitude] = {
 #: right name had been weaker than 26 kN/m or mu 0.42. No level for relaxation (detectable
 #: on 4 of 5 at the weakest tried, ratio 0.45) or stiffening (on at most 1 of 5 at every
 #: level on other hands, yet from ratio 1.48 on the shipped hand).
-MISMATCH_MIMICS: dict[str, tuple[str, float]] = {
-    'interface_slip': ('mu', 0.602),
-    'series_compliance': ('stiffness_n_per_m', 3.38e4),
-    'strap_elasticity': ('stiffness_n_per_m', 1.50e4),
-    'co_contraction_thickening': ('gain_m_per_nm', 9.0e-4),
+MISMATCH_MIMICS: dict[str, float] = {  # of the parameter of MAGNITUDE
+    'interface_slip': 0.602,
+    'series_compliance': 3.38e4,
+    'strap_elasticity': 1.50e4,
+    'co_contraction_thickening': 9.0e-4,
 }
 
 
@@ -152,11 +152,10 @@ def mimicked(effect: str, values: Mapping[str, float]) -> str:
     hand's mismatch mimics (:data:`MISMATCH_MIMICS`); '' when it is stronger."""
     if effect not in MISMATCH_MIMICS:
         return ''
-    p, level = MISMATCH_MIMICS[effect]
-    mag = MAGNITUDE[effect]
-    v = float(values[p])
+    level, mag = MISMATCH_MIMICS[effect], MAGNITUDE[effect]
+    v = float(values[mag.param])
     weak = v <= level if mag.strong > mag.off else v >= level
-    return f'{p} {v:.3g}, no stronger than {level:.3g}' if weak else ''
+    return f'{mag.param} {v:.3g}, no stronger than {level:.3g}' if weak else ''
 
 
 def names() -> tuple[str, ...]:
