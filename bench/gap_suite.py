@@ -49,7 +49,9 @@ JOBS = 1
 MODEL: list[str] = []  # --model: the analysis network (default: the shipped one)
 ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
-DECIDE = 0  # --decide: deciding sessions written and analysed after an ambiguous outcome
+DECIDE = 0  # --decide: sessions written and analysed after an undecided outcome
+#: the outcomes after which the report proposes a next session (--decide runs it)
+UNDECIDED = ('ambiguous', 'model_form_error')
 #: --detectable: per effect (parameter, plan's smallest detectable level on other hands, its
 #: strongest level detectable there, 'above' or 'below'); None: not given
 DETECTABLE: dict[str, tuple[str, float, float, str]] | None = None
@@ -151,7 +153,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
     truth_eff = [] if effect == 'none' else [effect]
     verdict = judged(named, truth_eff)
     extra: dict[str, Any] = {}
-    if DECIDE and rep.get('outcome') == 'ambiguous':
+    if DECIDE and rep.get('outcome') in UNDECIDED:
         extra['deciding'] = deciding(tmp, name, bag, hidden, opts, out, seed, truth_eff)
     row = {
         **extra,
@@ -238,11 +240,12 @@ def deciding(
     seed: int,
     truth_eff: list[str],
 ) -> list[dict[str, Any]]:
-    """The deciding-experiment loop of an ambiguous session: up to DECIDE times, the
-    experiment the last report proposes is written on the same truth (``synth --like``,
-    a new session: its own noise and calibration) and all sessions are analysed together.
-    Each step's outcome is kept; the loop ends at the first outcome that is not ambiguous,
-    or when no experiment is proposed or synth refuses it (the plate turned over)."""
+    """The next-session loop of an undecided session (ambiguous, or a model-form error):
+    up to DECIDE times, the experiment the last report proposes is written on the same
+    truth (``synth --like``, a new session: its own noise and calibration) and all sessions
+    are analysed together. Each step's outcome is kept; the loop ends at the first outcome
+    that names an effect or fits, or when no experiment is proposed or synth refuses it
+    (the plate turned over)."""
     like = tmp / f'{name}_LIKE.yaml'
     like.write_text(hidden)  # synth reads it; the runs never do
     bags = [bag]
@@ -285,7 +288,7 @@ def deciding(
                 'wall_s': wall,
             }
         )
-        if rep['outcome'] != 'ambiguous':
+        if rep['outcome'] not in UNDECIDED:
             break
     like.unlink()
     return steps

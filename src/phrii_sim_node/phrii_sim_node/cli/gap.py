@@ -1,6 +1,7 @@
 """``phrii-gap``: the gap workflow on the command line.
 
     phrii-gap run --measured BAG [--measured BAG2] [--model CONFIG] --out DIR [--pick NAME]
+                  [--anatomy ANATOMY.yaml] [--map MAP.yaml]
     phrii-gap synth --effect NAME|none [--effect NAME2] [--param NAME.P=V] --seed S
                     --out BAG --truth TRUTH.yaml
                     [--protocol maestro|full|short|low|tiny|steps|single|FILE]
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..core.anatomy import centres, personalise
+from ..core.calibration import calibrated, overrides_from_map
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.model import compile_model
 from ..core.network import Network, parse_network
@@ -47,6 +49,7 @@ from ..gap.truth.subject import draw_subject, subject_doc
 from ..gap.workflow import Options, analyse, anatomy_sensitivity
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
+from ..io.stiffness_map import read_map_spread
 from ..io.yamlio import check_writable_dir, dump_yaml, load_yaml, write_text_atomic
 
 
@@ -61,13 +64,22 @@ def load_sessions(net: Network, bags: Sequence[str]) -> list[Session]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..gap.experiment import decide, write_protocol
+    from ..gap.experiment import decide, next_session, write_protocol
     from ..gap.report import augmented_doc, build_report, write_outputs
 
     t0 = time.perf_counter()
     check_writable_dir(args.out)  # before the fit, not after it
     config = Path(args.model) if args.model else default_model_config()
     net = configured = load_network(config)  # before any anatomy
+    calibration = None
+    if args.map:
+        # the live node's calibration of the dorsal tissue, the map's standard error as the
+        # width of the priors it measures; before the anatomy (its checks refit from here)
+        spread = read_map_spread(args.map)
+        calibration = overrides_from_map(net, spread.k_mean_n_per_m)
+        net = configured = calibrated(
+            net, spread.k_mean_n_per_m, spread.k_sem_n_per_m, f'map {args.map}'
+        )
     subject = None
     if args.anatomy:
         anat = load_anatomy(args.anatomy)
@@ -101,23 +113,41 @@ def cmd_run(args: argparse.Namespace) -> int:
                 configured, anat, sessions, res, Options(jobs=args.jobs)
             )
         extra['anatomy'] = extra_an
+    nxt = None
     if res.ambiguous and res.selected[-1:] != [args.pick]:
         nxt = decide(net, sessions, res)
+    elif res.outcome == 'model_form_error' and not res.picked:
+        nxt = next_session(net, sessions, res)
+    if nxt is not None:
         extra['next_experiment'] = nxt.summary
         if nxt.protocol is not None:
-            files.update(write_protocol(nxt.protocol, 'next_experiment'))
-            # then the sessions are analysed together (on other hands with the anatomy,
-            # one or two such sessions named the truth on 4 of 5: docs/gap.md, session 10)
+            # then the sessions are analysed together
             again = ' '.join(f'--measured {m}' for m in (*args.measured, 'NEW_SESSION'))
-            anat_arg = f' --anatomy {args.anatomy}' if args.anatomy else ''
-            model_arg = f' --model {args.model}' if args.model else ''
-            nxt.summary['then'] = f'phrii-gap run {again}{anat_arg}{model_arg} --out DIR'
+            given = [('--anatomy', args.anatomy), ('--map', args.map), ('--model', args.model)]
+            more = ''.join(f' {k} {v}' for k, v in given if v)
+            nxt.summary['then'] = f'phrii-gap run {again}{more} --out DIR'
+            about: dict[str, Any] = {
+                k: nxt.summary[k]
+                for k in ('description', 'why', 'then', 'explanation_tests', 'predictions')
+                if k in nxt.summary
+            }
+            files.update(write_protocol(nxt.protocol, 'next_experiment', about))
     aug = None
     aug_name = None
     if res.selected:
-        aug = augmented_doc(config, res, f'phrii-gap fit on {", ".join(args.measured)}', subject)
+        aug = augmented_doc(
+            config, res, f'phrii-gap fit on {", ".join(args.measured)}', subject, calibration
+        )
         aug_name = 'augmented_model.yaml'
     extra['run_time_s'] = time.perf_counter() - t0
+    if args.map:
+        extra['map'] = {
+            'file': str(args.map),
+            'k_dorsum_mean_n_per_m': spread.k_mean_n_per_m,
+            'k_dorsum_sem_n_per_m': spread.k_sem_n_per_m,
+            'n_points': spread.n_points,
+            'modulus_scales': calibration,
+        }
     rep = build_report(net, sessions, res, str(config), aug_name, extra)
     write_outputs(Path(args.out), rep, sessions, res, aug, files)
     found = {
@@ -288,6 +318,11 @@ def parser() -> argparse.ArgumentParser:
         '--anatomy',
         help="the subject's measured anatomy (hand scale, plate and strap centres; "
         'docs/gap.md): the analysis model becomes that subject',
+    )
+    r.add_argument(
+        '--map',
+        help="the subject's dorsum stiffness map (phrii-indentation): calibrates the dorsal "
+        'tissue as sim_node does, its standard error the width of that prior',
     )
     r.set_defaults(func=cmd_run)
     s = sub.add_parser('synth', help='write a synthetic session with hidden effects')

@@ -10,6 +10,7 @@ their series initial modulus h_total / sum(h_i / E_i) equals E*.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from .errors import ConfigError
 from .network import Network
@@ -48,3 +49,62 @@ def overrides_from_map(
     e_now, mats = dorsal_tissue_modulus(net)
     scale = e_target / e_now
     return {f'materials.{m}.modulus_scale': scale for m in sorted(mats)}
+
+
+def compliance_shares(net: Network) -> dict[str, float]:
+    """Share of the series compliance ``sum(h_i / E_i)`` of the dorsal tissue layers (at
+    the first dorsal site) that each tissue material holds: how a relative change of the
+    series modulus maps onto one material's modulus scale."""
+    s = next(s for s in net.sites if s.normal[1] > 0.5)
+    parts: dict[str, float] = {}
+    for lay in s.normal_layers:
+        m = net.materials[lay.material]
+        if m.tissue:
+            parts[m.name] = parts.get(m.name, 0.0) + lay.thickness_m / m.modulus_pa[0]
+    total = sum(parts.values())
+    return {k: v / total for k, v in parts.items()}
+
+
+def calibrated(
+    net: Network, k_dorsum_n_per_m: float, k_sem_n_per_m: float | None = None, source: str = ''
+) -> Network:
+    """``net`` with its dorsal tissue calibrated to a dorsum map: each dorsal tissue
+    material's moduli scaled by the factor :func:`overrides_from_map` gives (the live
+    node's calibration, baked into the network, so ``compile_model(calibrated(net, k))``
+    is ``compile_model(net, overrides_from_map(net, k))``).
+
+    With ``k_sem_n_per_m`` (the map's standard error) each prior on one of those
+    materials' ``modulus_scale`` becomes a measured one: nominal 1 (the map's mean), its
+    range +-2 sd in log (as a prior's range is read elsewhere), the sd the map's
+    log-normal sigma ``sqrt(ln(1 + (sem / mean)^2))`` divided by the material's share of
+    the series compliance (:func:`compliance_shares`: the change of that material alone
+    that moves the series modulus by sigma). ``source`` names the map in the prior.
+    """
+    ov = overrides_from_map(net, k_dorsum_n_per_m)
+    mats = dict(net.materials)
+    for path, scale in ov.items():
+        m = mats[path.split('.')[1]]
+        mats[m.name] = replace(m, modulus_pa=tuple(scale * e for e in m.modulus_pa))
+    out = replace(net, materials=mats)
+    if k_sem_n_per_m is None:
+        return out
+    if not (math.isfinite(k_sem_n_per_m) and k_sem_n_per_m >= 0.0):
+        msg = f'map standard error {k_sem_n_per_m} N/m is not a non-negative number'
+        raise ConfigError(msg)
+    cv = k_sem_n_per_m / k_dorsum_n_per_m
+    sigma = math.sqrt(math.log1p(cv * cv))
+    shares = compliance_shares(net)
+    priors = []
+    for pr in net.priors:
+        name = pr.path.split('.')[1] if pr.path.startswith('materials.') else ''
+        if pr.path in ov and shares.get(name, 0.0) > 0.0:
+            sd = max(sigma / shares[name], 1e-6)
+            note = (
+                f'measured: {source or "dorsum map"} (mean {k_dorsum_n_per_m:.0f} N/m, '
+                f'sem {k_sem_n_per_m:.0f} N/m; sd {sd:.3f} in log)'
+            )
+            pr = replace(
+                pr, nominal=1.0, lower=math.exp(-2 * sd), upper=math.exp(2 * sd), source=note
+            )
+        priors.append(pr)
+    return replace(out, priors=tuple(priors))

@@ -29,12 +29,12 @@ from ..io.yamlio import dump_yaml, write_text_atomic
 from . import catalogue
 from . import discrepancy as disc
 from .data import Relative, make_points, model_times
-from .fit import Fit, Session, build_model, calibrate, fit, prior_params
+from .fit import N_CAL, Fit, Session, build_model, calibrate, design_of, fit, prior_params
 from .runner import TURN_LIMIT_RAD, Runner, turned_over
 from .synth import measured_anatomy
 from .truth.subject import draw_subject, subject_doc, subject_network
 from .truth.winkler import WinklerTruth
-from .workflow import BIC_MARGIN, SHARE, Result, fit_variant
+from .workflow import BIC_MARGIN, LEAD, SHARE, Candidate, Result, fit_variant
 
 FloatArray = NDArray[np.float64]
 
@@ -178,14 +178,281 @@ def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
     return Proposal(prot, summary)
 
 
-def write_protocol(protocol: ses.Protocol, stem: str) -> dict[str, str]:
-    """{file name: text}: the protocol as YAML (``phrii-gap synth --protocol``) and as a
-    1 kHz torque / 100 Hz-held pretension schedule CSV a controller can play."""
-    doc = {
+#: explanations weighed after a model-form error, besides the baseline + discrepancy: the
+#: leading candidate and those within the lead gate's factor of it (at most this many)
+EXPLAIN_MAX = 3
+#: the longest session proposed [s]: a menu protocol is repeated up to this duration
+MAX_SESSION_S = 60.0
+#: the worst pair's predicted separation a proposed session is sized for (repetitions of
+#: the menu protocol, up to MAX_SESSION_S): ten times the evidence margin, so that the
+#: joint analysis's held-out gates, not only its evidence, have the power
+TARGET_CHI2 = 100.0
+#: the null explanation's name: the baseline with the smooth discrepancy term
+NULL = 'baseline + discrepancy'
+
+
+def leading(res: Result) -> list[Candidate]:
+    """The candidates a model-form error leaves standing: the best by tempered evidence and
+    every other that keeps it from leading (within :data:`LEAD` of it and predictive
+    beyond the discrepancy held out, as the lead gate counts them), at most
+    :data:`EXPLAIN_MAX`; none if no candidate lowers the tempered misfit at all. A best
+    below the evidence margin is kept: the session is to add the power it lacks."""
+    if not res.rounds:
+        return []
+    cands = sorted(
+        (c for c in res.rounds[-1].candidates if not c.fit.failed and c.evidence > 0.0),
+        key=lambda c: -c.evidence,
+    )
+    if not cands:
+        return []
+    best = cands[0]
+    rest = [
+        c
+        for c in cands[1:]
+        if c.heldout_evidence_disc > 0.0 and LEAD * c.evidence > max(best.evidence, BIC_MARGIN)
+    ]
+    return [best, *rest][:EXPLAIN_MAX]
+
+
+def repeated(protocol: ses.Protocol, times: int) -> ses.Protocol:
+    """``protocol`` run ``times`` times in a row."""
+    return replace(protocol, segments=protocol.segments * times)
+
+
+def separation_beyond(fa: FloatArray, fb: FloatArray, s: Session, scale: float = 1.0) -> float:
+    """Chi-square of prediction ``fb`` against ``fa`` as if a were the truth, with the
+    calibration and the discrepancy term (at its prior, times ``scale``) profiled out:
+    what a smooth model-form error could not take up of their difference."""
+    pts = replace(s.points, y=fa)
+    r0 = ((fa - fb) / pts.sigma).reshape(-1)
+    a = np.column_stack([design_of(pts, fb), disc.basis([replace(s, points=pts)], scale)])
+    nd = a.shape[1] - N_CAL
+    prior = np.zeros((nd, a.shape[1]))
+    prior[:, N_CAL:] = np.eye(nd)
+    aa = np.vstack([a, prior])
+    bb = np.concatenate([r0, np.zeros(nd)])
+    c, *_ = np.linalg.lstsq(aa, -bb, rcond=None)
+    r = bb + aa @ c
+    return float(r @ r)
+
+
+def segment_table(
+    protocol: ses.Protocol, s: Session, preds: dict[str, FloatArray]
+) -> list[dict[str, Any]]:
+    """Per step segment of ``protocol``: its moment and pretension, and each explanation's
+    predicted change from rest (the last zero-moment hold at that pretension, so that the
+    marker calibration drops out): rotation [deg], x and y [mm]; and the standard error of
+    a hold's mean at the session's noise (the same units)."""
+    starts = np.cumsum([0.0, *(g.duration for g in protocol.segments)])
+    seg_of = np.searchsorted(starts, s.points.t, side='right') - 1
+    hold = np.array([k == 'hold' for k in s.points.kind])
+    units = np.array([math.degrees(1.0), 1e3, 1e3])
+    rows: list[dict[str, Any]] = []
+    rest: dict[float, dict[str, FloatArray]] = {}
+    for i, g in enumerate(protocol.segments):
+        sel = (seg_of == i) & hold
+        if g.kind != 'step' or not sel.any():
+            continue
+        means = {e: p[sel].mean(axis=0) for e, p in preds.items()}
+        if g.torque == 0.0:
+            rest[g.pretension] = means
+            continue
+        ref = rest.get(g.pretension)
+        if ref is None:
+            continue
+        se = np.sqrt(np.sum(s.points.sigma[sel] ** 2, axis=0)) / sel.sum()
+        rows.append(
+            {
+                'segment': i,
+                'torque_n_m': g.torque,
+                'pretension_n': g.pretension,
+                'standard_error': dict(
+                    zip(('rotation_deg', 'x_mm', 'y_mm'), map(float, se * units), strict=True)
+                ),
+                'predicted_change': {
+                    e: dict(
+                        zip(
+                            ('rotation_deg', 'x_mm', 'y_mm'),
+                            map(float, (m - ref[e]) * units),
+                            strict=True,
+                        )
+                    )
+                    for e, m in means.items()
+                },
+            }
+        )
+    return rows
+
+
+def _telling(rows: list[dict[str, Any]], name: str) -> dict[str, Any] | None:
+    """The segment where ``name``'s predicted rotation differs most from the nearest other
+    explanation's, in standard errors of a hold's mean."""
+    best: tuple[float, dict[str, Any]] | None = None
+    for r in rows:
+        pc = r['predicted_change']
+        mine = pc[name]['rotation_deg']
+        se = max(r['standard_error']['rotation_deg'], 1e-12)
+        near = min((abs(mine - v['rotation_deg']) for e, v in pc.items() if e != name), default=0.0)
+        if best is None or near / se > best[0]:
+            best = (near / se, r)
+    if best is None:
+        return None
+    r = best[1]
+    return {
+        'segment': r['segment'],
+        'torque_n_m': r['torque_n_m'],
+        'pretension_n': r['pretension_n'],
+        'rotation_change_deg': r['predicted_change'][name]['rotation_deg'],
+        'others_deg': {e: v['rotation_deg'] for e, v in r['predicted_change'].items() if e != name},
+        'standard_error_deg': r['standard_error']['rotation_deg'],
+        'apart_se': best[0],
+    }
+
+
+def next_session(net: Network, sessions: list[Session], res: Result) -> Proposal:
+    """After a model-form error: the menu protocol that best separates the leading
+    candidates (:func:`leading`) from each other and from the baseline + discrepancy
+    (worst pair counts, per second of session; each pair's separation with the calibration
+    and the discrepancy profiled out, :func:`separation_beyond`), under each one's fitted
+    model and safe under every one of them (:func:`unsafe_under`); repeated until the worst
+    pair reaches :data:`TARGET_CHI2`, within :data:`MAX_SESSION_S`."""
+    lead = leading(res)
+    names = [c.effect for c in lead]
+    safe_deg = math.degrees(SAFE_TURN_RAD)
+    if not lead:
+        return Proposal(
+            None,
+            {
+                'description': 'No catalogued effect lowers the tempered misfit at all: there '
+                'is no explanation for a new session to separate from the baseline + '
+                'discrepancy. The misfit is in the model itself (geometry, curves): give the '
+                "subject's measured anatomy (--anatomy) and dorsum map (--map).",
+                'explanations': [NULL],
+                'alternatives': [],
+                'not_proposed': [],
+                'safe_rotation_deg': safe_deg,
+            },
+        )
+    every = [*names, NULL]
+    fits = [*(c.fit for c in lead), res.baseline]
+    noise = np.mean([s.points.noise_raw for s in sessions], axis=0)
+    mocap_t = sessions[0].points.mocap_t
+    rate = 1.0 / float(np.median(np.diff(mocap_t))) if len(mocap_t) > 1 else 100.0
+    scored = []
+    unsafe: list[dict[str, Any]] = []
+    for desc, prot in menu():
+        try:
+            s = design_points(net, prot, noise, rate)
+            preds = [_predict(net, f, s) for f in fits]
+        except SolverError:
+            continue
+        why = unsafe_under(every, preds)
+        if why is not None:
+            unsafe.append({'description': desc, **why})
+            continue
+        pairs = {
+            f'{every[i]} / {every[j]}': separation_beyond(preds[i], preds[j], s)
+            for i in range(len(every))
+            for j in range(i + 1, len(every))
+        }
+        worst = min(pairs.values())
+        times = int(
+            np.clip(math.ceil(TARGET_CHI2 / max(worst, 1e-9)), 1, MAX_SESSION_S // prot.duration)
+        )
+        scored.append((worst * times, worst / prot.duration, desc, prot, times, pairs))
+    base = {
+        'explanations': every,
+        'not_proposed': unsafe,
+        'safe_rotation_deg': safe_deg,
+        'max_duration_s': MAX_SESSION_S,
+        'needed_chi2': BIC_MARGIN,
+        'target_chi2': TARGET_CHI2,
+    }
+    alternatives = [
+        {'description': d, 'separation_chi2': w, 'repeats': n, 'duration_s': n * p.duration}
+        for w, _, d, p, n, *_ in sorted(scored, key=lambda x: -x[0])
+    ]
+    # the most separating session within the cap; of equals, the shorter
+    scored.sort(key=lambda x: (-min(x[0], TARGET_CHI2), x[4] * x[3].duration))
+    if not scored or scored[0][0] < BIC_MARGIN:
+        best = f' (best: {scored[0][2]}, {scored[0][0]:.1f})' if scored else ''
+        return Proposal(
+            None,
+            {
+                **base,
+                'description': 'No experiment of the menu, repeated up to '
+                f'{MAX_SESSION_S:.0f} s, separates {", ".join(every)} by the evidence margin '
+                f'({BIC_MARGIN:g} chi-square units, worst pair){best}, safely under each.',
+                'alternatives': alternatives,
+            },
+        )
+    sep, _, desc, one, times, pairs = scored[0]
+    prot = repeated(one, times)
+    s = design_points(net, prot, noise, rate)
+    preds = [_predict(net, f, s) for f in fits]
+    rows = segment_table(prot, s, dict(zip(every, preds, strict=True)))
+    rows = [r for r in rows if r['segment'] < len(one.segments)]  # one repetition's
+    tests = []
+    for e, f in zip(every, fits, strict=True):
+        tests.append(
+            {
+                'name': e,
+                'params': f.effect_params(e) if e != NULL else {},
+                'telling_segment': _telling(rows, e),
+                'confirmed_if': (
+                    f'the sessions analysed together name {e}'
+                    if e != NULL
+                    else 'the sessions analysed together still name no effect, each '
+                    'candidate explaining as little of the new session as of the first'
+                ),
+                'rejected_if': (
+                    'the measured change in its telling step lies beyond 3 standard errors '
+                    f"of {e}'s prediction, or the joint analysis names another effect"
+                ),
+            }
+        )
+    reps = f', {times} times in a row' if times > 1 else ''
+    reason = (
+        f'Of {len(scored)} safe experiments of the menu it separates every pair of the '
+        f'explanations ({", ".join(every)}) best per second{reps}: the worst pair by '
+        f'{sep:.0f} chi-square units (a decision needs {BIC_MARGIN:g}; sized for '
+        f'{TARGET_CHI2:g} within {MAX_SESSION_S:.0f} s), with the calibration and the '
+        'discrepancy term profiled out, so that a smooth model-form error cannot take up the '
+        'difference.'
+    )
+    return Proposal(
+        prot,
+        {
+            **base,
+            'description': f'Run: {desc}{reps} ({prot.duration:.0f} s; separates '
+            f'{", ".join(every)}).',
+            'why': reason,
+            'duration_s': prot.duration,
+            'repeats': times,
+            'separation_chi2': sep,
+            'pair_separation_chi2': {k: v * times for k, v in pairs.items()},
+            'yaml': 'next_experiment.yaml',
+            'csv': 'next_experiment.csv',
+            'alternatives': alternatives,
+            'predictions': rows,
+            'explanation_tests': tests,
+        },
+    )
+
+
+def write_protocol(
+    protocol: ses.Protocol, stem: str, about: dict[str, Any] | None = None
+) -> dict[str, str]:
+    """{file name: text}: the protocol as YAML (``phrii-gap synth --protocol``; ``about``
+    adds keys beside ``segments`` for the operator: what it is for, what each explanation
+    predicts) and as a 1 kHz torque / 100 Hz-held pretension schedule CSV a controller can
+    play."""
+    doc: dict[str, Any] = {
+        **(about or {}),
         'segments': [
             {'kind': s.kind, 'torque': s.torque, 'duration': s.duration, 'pretension': s.pretension}
             for s in protocol.segments
-        ]
+        ],
     }
     sched = ses.schedule(protocol)
     buf = io.StringIO()

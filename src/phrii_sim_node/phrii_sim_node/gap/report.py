@@ -91,6 +91,8 @@ def build_report(
                 'source': pr.source,
                 'fitted_baseline': fitted.get('value'),
                 'at_bound': fitted.get('at_bound', False),
+                # measured on the subject (a dorsum map): fitted within its measurement error
+                'measured': pr.source.startswith('measured:'),
             }
         )
     cands = []
@@ -239,13 +241,21 @@ def _model_form(res: Result, sessions: list[Session]) -> dict[str, Any]:
 
 
 def augmented_doc(
-    config_path: str | Path, res: Result, source: str, subject: Network | None = None
+    config_path: str | Path,
+    res: Result,
+    source: str,
+    subject: Network | None = None,
+    calibration: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """The baseline YAML document with the selected effects on (fitted parameters and
     intervals) and the baseline's re-fitted multipliers baked into its values; with
-    ``subject`` (a personalised network), that subject's geometry."""
+    ``subject`` (a personalised network), that subject's geometry; with ``calibration``
+    (``materials.NAME.modulus_scale`` factors of a dorsum map), those moduli scaled first."""
     doc = load_yaml(Path(config_path).read_text())
     out = unshared(doc)
+    for path, v in (calibration or {}).items():
+        m = out['materials'][path.split('.')[1]]
+        m['modulus_pa'] = [float(x) * v for x in m['modulus_pa']]
     if subject is not None:
         out = write_geometry(out, subject)
         # the anatomy's priors (what was not measured) are this model's too
@@ -404,6 +414,47 @@ def not_proposed_line(u: dict[str, Any], safe_deg: float | None) -> str:
     return f'Not proposed: {u["description"]} (the attachment would {"; ".join(why)}{within}).'
 
 
+def _next_lines(ne: dict[str, Any]) -> list[str]:
+    """The report's section on the next session: what to run, why, what each explanation
+    predicts it will show and what would confirm or reject it."""
+    lines = ['## The next session', '', ne['description']]
+    if 'csv' in ne:
+        lines.append(
+            f'(predicted separation {ne["separation_chi2"]:.0f} chi2 units; protocol in '
+            f'`{ne["yaml"]}` for `phrii-gap synth --protocol`, schedule in `{ne["csv"]}`)'
+        )
+    if 'why' in ne:
+        lines += ['', ne['why']]
+    if 'then' in ne:
+        lines += ['', f'Then analyse the sessions together: `{ne["then"]}`.']
+    tests = ne.get('explanation_tests', [])
+    if tests:
+        lines += [
+            '',
+            '| explanation | telling step | predicted rotation change [deg] | '
+            'the others [deg] | sd of a hold [deg] | confirmed if | rejected if |',
+            '|---|---|---|---|---|---|---|',
+        ]
+        for t in tests:
+            tell = t['telling_segment']
+            if tell is None:
+                continue
+            others = ', '.join(f'{e} {v:+.3f}' for e, v in tell['others_deg'].items())
+            lines.append(
+                f'| {t["name"]} | {tell["torque_n_m"]:+.2f} N m at {tell["pretension_n"]:g} N | '
+                f'{tell["rotation_change_deg"]:+.3f} | {others} | '
+                f'{tell["standard_error_deg"]:.3f} | {t["confirmed_if"]} | {t["rejected_if"]} |'
+            )
+    lines += ['']
+    lines += [
+        not_proposed_line(u, ne.get('safe_rotation_deg'))
+        for u in ne.get('not_proposed', [])
+        if 'description' in u and 'longer_than_s' not in u
+    ]
+    lines.append('')
+    return lines
+
+
 def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
     b, a = rep['baseline'], rep['after']
     lines = ['# Gap report', '', f'Model: `{rep["model_config"]}`', '']
@@ -443,7 +494,12 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
         lines += [
             '**Model-form error**: the baseline does not fit (held-out rmse '
             f'{mf["heldout_rmse"]:.2f} sigma, gap {mf["gap"]:.2f}) and no catalogued effect '
-            'explains the misfit. No config written (use --pick to force one).',
+            'explains the misfit. No config written (use --pick to force one). '
+            + (
+                'The next session below separates the leading explanations.'
+                if (rep.get('next_experiment') or {}).get('csv')
+                else ''
+            ),
             '',
         ]
         lines += [f'- {w["statement"]}' for w in mf['where'][:8]]
@@ -472,19 +528,7 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
             '',
         ]
     if rep.get('next_experiment'):
-        ne = rep['next_experiment']
-        lines += ['## The experiment that would decide', '', ne['description']]
-        if 'csv' in ne:
-            lines.append(
-                f'(predicted separation {ne["separation_chi2"]:.0f} chi2 units; '
-                f'schedule in `{ne["csv"]}`)'
-            )
-        if 'then' in ne:
-            lines.append(f'Then analyse the sessions together: `{ne["then"]}`.')
-        lines += [
-            not_proposed_line(u, ne.get('safe_rotation_deg')) for u in ne.get('not_proposed', [])
-        ]
-        lines.append('')
+        lines += _next_lines(rep['next_experiment'])
     lines += [
         f'Held-out rmse: {b["heldout_rmse"]:.3f} sigma before, {a["heldout_rmse"]:.3f} '
         f'after; gap reduction {rep["gap_reduction"]:.0%}.',
@@ -528,16 +572,20 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
     lines += [
         '## Priors (re-fitted within these ranges)',
         '',
-        '| prior | path | range | baseline fit | source |',
-        '|---|---|---|---|---|',
+        'Measured: set from the subject (a dorsum map), re-fitted only within its measurement '
+        "error; fitted: re-fitted within the prior's range.",
+        '',
+        '| prior | path | measured or fitted | range | baseline fit | source |',
+        '|---|---|---|---|---|---|',
     ]
     for p in rep['priors']:
         v = p['fitted_baseline']
+        how = 'measured' if p.get('measured') else 'fitted'
         lines.append(
-            f'| {p["name"]} | `{p["path"]}` | {p["lower"]}-{p["upper"]} | '
+            f'| {p["name"]} | `{p["path"]}` | {how} | {p["lower"]:.4g}-{p["upper"]:.4g} | '
             f'{v:.3f}{" (at bound)" if p["at_bound"] else ""} | {p["source"]} |'
             if v is not None
-            else f'| {p["name"]} | `{p["path"]}` | - | - | |'
+            else f'| {p["name"]} | `{p["path"]}` | {how} | - | - | |'
         )
     lines += ['']
     lines += [f'![{f}]({f})' for f in figures]
