@@ -29,7 +29,17 @@ from ..io.yamlio import dump_yaml, write_text_atomic
 from . import catalogue
 from . import discrepancy as disc
 from .data import Relative, make_points, model_times
-from .fit import N_CAL, Fit, Session, build_model, calibrate, design_of, fit, prior_params
+from .fit import (
+    N_CAL,
+    Fit,
+    Session,
+    build_model,
+    calibrate,
+    design_of,
+    fit,
+    gn_step,
+    prior_params,
+)
 from .runner import TURN_LIMIT_RAD, Runner, turned_over
 from .synth import measured_anatomy
 from .truth.subject import draw_subject, subject_doc, subject_network
@@ -214,6 +224,20 @@ def leading(res: Result) -> list[Candidate]:
     return [best, *rest][:EXPLAIN_MAX]
 
 
+def discrepancy_of(f: Fit, sessions: list[Session]) -> FloatArray:
+    """The discrepancy term's coefficients (in prior-sd units, :func:`discrepancy.basis`
+    at scale 1) fitted beside a Gauss-Newton step of ``f`` on ``sessions``."""
+    bd = disc.basis(sessions, 1.0)
+    jac = np.column_stack([f.jac, bd]) if f.jac.size else bd
+    return np.asarray(gn_step(f, jac, f.z, None, bd.shape[1])[-bd.shape[1] :])
+
+
+def with_term(pred: FloatArray, coef: FloatArray, s: Session) -> FloatArray:
+    """A prediction (n, 3) at the points of ``s`` plus the discrepancy term ``coef``."""
+    dz = disc.basis([s], 1.0) @ coef  # z = (y - prediction) / sigma
+    return np.asarray(pred - dz.reshape(-1, 3) * s.points.sigma)
+
+
 def repeated(protocol: ses.Protocol, times: int) -> ses.Protocol:
     """``protocol`` run ``times`` times in a row."""
     return replace(protocol, segments=protocol.segments * times)
@@ -390,6 +414,8 @@ def next_session(net: Network, sessions: list[Session], res: Result) -> Proposal
     prot = repeated(one, times)
     s = design_points(net, prot, noise, rate)
     preds = [_predict(net, f, s) for f in fits]
+    # the null as the sessions so far fitted it: the baseline and its discrepancy term
+    preds[-1] = with_term(preds[-1], discrepancy_of(res.baseline, sessions), s)
     rows = segment_table(prot, s, dict(zip(every, preds, strict=True)))
     rows = [r for r in rows if r['segment'] < len(one.segments)]  # one repetition's
     tests = []

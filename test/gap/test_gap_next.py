@@ -1,0 +1,89 @@
+"""After a model-form error the report proposes the next session: the experiment that best
+separates the leading candidates from each other and from the baseline + discrepancy
+(SYNTHETIC: another hand, ``synth --subject``, its anatomy measured). Written as
+``next_experiment.yaml`` (``synth --protocol``) with what each explanation predicts; the
+two sessions analysed together decide."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from phrii_sim_node.cli import gap as cli
+from phrii_sim_node.core.model import compile_model
+from phrii_sim_node.gap import discrepancy as disc
+from phrii_sim_node.gap import experiment as ex
+from phrii_sim_node.gap.synth import protocol_named
+from phrii_sim_node.io.config import default_model_config, load_network
+from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
+
+from .conftest import contract_errors, named, run, synth
+
+
+def test_separation_beyond_profiles_calibration_and_discrepancy() -> None:
+    net = load_network(default_model_config())
+    prot = ex.menu()[2][1]
+    s = ex.design_points(net, prot, np.array([0.002, 0.0002, 0.0002]), 100.0)
+    fa = s.runner.run(compile_model(net))
+    # a calibration offset is free
+    shifted = fa + np.array([0.01, 0.001, -0.001])
+    assert ex.separation_beyond(fa, shifted, s) == pytest.approx(0.0, abs=1e-6)
+    # a shape of the discrepancy term costs only its prior (coefficient 1: about 1 unit),
+    # the same difference without the term's profile costs far more
+    coef = np.zeros(3 * len(disc.TERMS))
+    coef[0] = 1.0  # rotation ~ moment, at one prior sd
+    fb = ex.with_term(fa, coef, s)
+    plain = ex.separation(fa, fb, s)
+    beyond = ex.separation_beyond(fa, fb, s)
+    assert plain > 50.0 and beyond < 1.0
+    # a change the term cannot follow (a step of one segment only) stays
+    fc = fa.copy()
+    fc[: s.points.n // 4, 0] += 0.003
+    assert ex.separation_beyond(fa, fc, s) > 0.5 * ex.separation(fa, fc, s)
+
+
+def test_repeated_protocol() -> None:
+    one = protocol_named('single')
+    three = ex.repeated(one, 3)
+    assert three.duration == pytest.approx(3 * one.duration)
+    assert three.segments[: len(one.segments)] == one.segments
+
+
+def test_model_form_error_proposes_the_session_that_names_the_strap(tmp_path: Path) -> None:
+    anat = tmp_path / 'ANATOMY.yaml'
+    extra = ['--subject', '9155', '--anatomy', str(anat)]
+    bag, hidden = synth(tmp_path, ['strap_elasticity'], 9155, extra)
+    first = run([bag], tmp_path / 'first', ('--no-sensitivity', '--anatomy', str(anat)))
+    assert first['outcome'] == 'model_form_error' and named(first) == []
+    assert contract_errors(Path(first['_out']) / 'report.json') == ''
+    ne = first['next_experiment']
+    assert ne['explanations'][-1] == ex.NULL and len(ne['explanations']) >= 2
+    assert ne['separation_chi2'] >= ex.BIC_MARGIN and ne['duration_s'] <= ex.MAX_SESSION_S
+    assert f'--anatomy {anat}' in ne['then'] and 'NEW_SESSION' in ne['then']
+    # what each explanation predicts, per step, and what would confirm or reject it
+    tests = {t['name']: t for t in ne['explanation_tests']}
+    assert set(tests) == set(ne['explanations'])
+    for t in tests.values():
+        assert t['telling_segment'] is not None and t['confirmed_if'] and t['rejected_if']
+    md = (Path(first['_out']) / 'report.md').read_text()
+    assert '## The next session' in md and 'Then analyse the sessions together' in md
+    proposed = Path(first['_out']) / 'next_experiment.yaml'
+    doc = load_yaml(proposed.read_text())
+    assert doc['description'] == ne['description'] and doc['explanation_tests']
+    # the proposed session, run on the same hand (synth --like), decides with the first
+    like = tmp_path / 'LIKE.yaml'
+    like.write_text(dump_yaml(hidden))
+    bag2, truth2 = tmp_path / 'next', tmp_path / 'TRUTH2.yaml'
+    args = ['synth', '--like', str(like), '--seed', '19155', '--protocol', str(proposed)]
+    assert (
+        cli.main([*args, '--out', str(bag2), '--truth', str(truth2), '--torque-rate', '200']) == 0
+    )
+    like.unlink()
+    truth2.unlink()
+    both = run([bag, bag2], tmp_path / 'both', ('--no-sensitivity', '--anatomy', str(anat)))
+    assert named(both) == ['strap_elasticity']
+    fitted = both['selected'][0]['params']['stiffness_n_per_m']
+    true = hidden['effects']['strap_elasticity']['stiffness_n_per_m']
+    assert fitted == pytest.approx(true, rel=0.3)
+    assert contract_errors(Path(both['_out']) / 'report.json') == ''
