@@ -312,6 +312,46 @@ def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
     return dump_yaml(measured_anatomy(net, scale, int(t['seed']), sd_centre_m, sd_scale).as_dict())
 
 
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Exact binomial interval of k successes in n."""
+    from scipy.stats import beta
+
+    a = (1.0 - level) / 2.0
+    lo = 0.0 if k == 0 else float(beta.ppf(a, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1.0 - a, k + 1, n - k))
+    return lo, hi
+
+
+def rate(k: int, n: int) -> str:
+    """'k of n (p%, 95% CI [lo, hi]%)', Clopper-Pearson."""
+    if n == 0:
+        return '0 of 0'
+    lo, hi = clopper_pearson(k, n)
+    return f'{k} of {n} ({100 * k / n:.0f}%, 95% CI {100 * lo:.0f}-{100 * hi:.0f}%)'
+
+
+def rates(rows: list[dict[str, Any]]) -> list[str]:
+    """The error rates of the whole loop (one session, then the proposed ones): sessions
+    with a wrong name (nulls and effects), nulls named, effects named right; per engine."""
+    out = []
+    for engine in sorted({r['engine'] for r in rows}):
+        mine = [r for r in rows if r['engine'] == engine]
+        fin = [final(r) for r in mine]
+        effs = [r for r in mine if r['hidden'] != 'none']
+        right = [final(r) == 'right' for r in effs]
+        nulls = [final(r) == 'wrong' for r in mine if r['hidden'] == 'none']
+        out.append(
+            f'  {engine}: wrong name {rate(fin.count("wrong"), len(fin))} of sessions; nulls '
+            f'named {rate(sum(nulls), len(nulls))}; '
+            f'effects named right {rate(sum(right), len(effs))}'
+        )
+        for e in EFFECTS:
+            got = [final(r) == 'right' for r in effs if r['hidden'] == e]
+            if got:
+                out.append(f'    {e}: {rate(sum(got), len(got))}')
+    return out
+
+
 def tally_files(paths: list[str]) -> int:
     """Per suite JSON: nulls named and effects right (with --detectable, split by whether
     plan calls the hidden magnitude detectable), after the deciding sessions too."""
@@ -333,6 +373,8 @@ def tally_files(paths: list[str]) -> int:
                 at = [r for r in effs if is_detectable(r)]
                 if engine == DETECTABLE_ENGINE:
                     print(f'  {engine} effects at magnitudes plan calls detectable: {tally(at)}')
+    print('rates over all files (the loop: one session, then up to --decide proposed ones):')
+    print('\n'.join(rates(every)))
     if len(paths) > 1:
         print('all:')
         effs = [r for r in every if r['hidden'] != 'none' and r['engine'] == 'core']

@@ -461,3 +461,44 @@ def test_a_fit_its_profile_finds_short_is_refitted(tmp_path: Path) -> None:
     stiff = wf.judge(net, sessions, base, sf, s, 0.0, np.random.default_rng(0))
     assert min(min(v) for v in stiff.profile.values()) < -wf.PROFILE_CHI2
     assert stiff.refined_from is None and stiff.fit is sf
+
+
+def test_the_suite_rates_the_loop_with_exact_intervals() -> None:
+    """bench/gap_suite.py --tally: wrong names and detections of the whole loop (one
+    session, then the proposed ones after ambiguous or model_form_error), Clopper-Pearson."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        'gap_suite', Path(__file__).parents[2] / 'bench' / 'gap_suite.py'
+    )
+    assert spec is not None and spec.loader is not None
+    suite = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(suite)
+    assert 'model_form_error' in suite.UNDECIDED and 'ambiguous' in suite.UNDECIDED
+    # exact: 0 of 10 -> upper 1 - 0.025^(1/10); 10 of 10 -> lower 0.025^(1/10)
+    assert suite.clopper_pearson(0, 10) == (0.0, pytest.approx(1 - 0.025**0.1))
+    assert suite.clopper_pearson(10, 10) == (pytest.approx(0.025**0.1), 1.0)
+    lo, hi = suite.clopper_pearson(3, 10)
+    assert lo == pytest.approx(0.0667, abs=1e-4) and hi == pytest.approx(0.6525, abs=1e-4)
+
+    def row(hidden: str, named: list[str], steps: list[dict]) -> dict:
+        truth = [] if hidden == 'none' else [hidden]
+        return {
+            'engine': 'core',
+            'hidden': hidden,
+            'named': named,
+            'ambiguous': [],
+            'verdict': suite.judged(named, truth),
+            'deciding': steps,
+        }
+
+    rows = [
+        row('none', [], [{'verdict': 'ok', 'sessions': 2}]),
+        row('none', ['strap_elasticity'], []),
+        row('series_compliance', [], [{'verdict': 'right', 'sessions': 2}]),
+        row('series_compliance', [], [{'verdict': 'missed'}, {'verdict': 'missed'}]),
+    ]
+    assert [suite.final(r) for r in rows] == ['ok', 'wrong', 'right', 'missed']
+    out = '\n'.join(suite.rates(rows))
+    assert 'wrong name 1 of 4 (25%' in out and 'nulls named 1 of 2 (50%' in out
+    assert 'effects named right 1 of 2 (50%' in out
