@@ -267,8 +267,6 @@ def disagreement(z: FloatArray, sessions: list[Session]) -> list[dict[str, Any]]
 
 # -------------------------------------------------------------- fitting candidates
 
-_STATE: dict[str, Any] = {}
-
 
 def _start_values(
     net: Network,
@@ -339,23 +337,61 @@ def fit_variant(
     return min(fits, key=lambda f: (f.failed, f.chi2))
 
 
+@dataclass
+class _Shared:
+    """What the jobs of one parallel step share: the network, the sessions and the warm
+    starts their runners hold now. Every job starts from those warm starts
+    (:meth:`restore`), whichever process runs it and whatever ran there before, so
+    ``--jobs 1`` and ``--jobs N`` give the same fits to the last bit. The step owns it;
+    a forked pool's workers inherit it through :func:`_adopt`."""
+
+    net: Network
+    sessions: list[Session]
+    warm: list[Any]
+
+    @classmethod
+    def of(cls, net: Network, sessions: list[Session]) -> _Shared:
+        return cls(net, sessions, [s.runner.warm_starts() for s in sessions])
+
+    def restore(self) -> None:
+        for s, w in zip(self.sessions, self.warm, strict=True):
+            s.runner.restore(w)
+
+    def fit_job(self, args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
+        effects, base, new, nfev = args
+        self.restore()
+        return fit_variant(self.net, self.sessions, effects, base, new, nfev)
+
+    def score_job(self, args: tuple[Fit, str, Fit, float, int]) -> Candidate:
+        f, effect, current, misfit_p, seed = args
+        self.restore()
+        f = at_least_off(self.net, self.sessions, f, effect, current)
+        return judge(
+            self.net, self.sessions, current, f, effect, misfit_p, np.random.default_rng(seed)
+        )
+
+    def pool(self, n_jobs: int) -> ProcessPoolExecutor:
+        """Forked workers that hold this step's state: forking passes it without pickling
+        (the runners' warm starts come along); the parent's modules are left untouched."""
+        return ProcessPoolExecutor(
+            n_jobs, mp_context=mp.get_context('fork'), initializer=_adopt, initargs=(self,)
+        )
+
+
+# set only inside a pool's forked worker process, which serves that one pool's step
+_ADOPTED: list[_Shared] = []
+
+
+def _adopt(shared: _Shared) -> None:
+    _ADOPTED[:] = [shared]
+
+
 def _fit_job(args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
-    effects, base, new, nfev = args
-    _restore_warm()
-    return fit_variant(_STATE['net'], _STATE['sessions'], effects, base, new, nfev)
+    return _ADOPTED[0].fit_job(args)
 
 
-def _share(net: Network, sessions: list[Session]) -> None:
-    """State for the jobs of one parallel step. Every job starts from the warm starts the
-    runners hold now (:func:`_restore_warm`), whichever process runs it and whatever ran
-    there before, so ``--jobs 1`` and ``--jobs N`` give the same fits to the last bit."""
-    _STATE['net'], _STATE['sessions'] = net, sessions
-    _STATE['warm'] = [s.runner.warm_starts() for s in sessions]
-
-
-def _restore_warm() -> None:
-    for s, w in zip(_STATE['sessions'], _STATE['warm'], strict=True):
-        s.runner.restore(w)
+def _score_job(args: tuple[Fit, str, Fit, float, int]) -> Candidate:
+    return _ADOPTED[0].score_job(args)
 
 
 def fit_many(
@@ -370,16 +406,15 @@ def fit_many(
     # a relaxing model is solved at 5x the instants (8757 against 1813 on a 136 s session):
     # those fits start first, so that the others fill the other process meanwhile
     order = sorted(range(len(jobs)), key=lambda i: 'viscoelastic_relaxation' not in jobs[i][0])
-    _share(net, sessions)
+    shared = _Shared.of(net, sessions)
     try:
         if n_jobs <= 1:
-            done = [_fit_job(jobs[i]) for i in order]
+            done = [shared.fit_job(jobs[i]) for i in order]
         else:
-            with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context('fork')) as pool:
+            with shared.pool(n_jobs) as pool:
                 done = list(pool.map(_fit_job, [jobs[i] for i in order]))
     finally:
-        _restore_warm()
-        _STATE.clear()
+        shared.restore()
     out: list[Fit] = [done[0]] * len(jobs)
     for k, i in enumerate(order):
         out[i] = done[k]
@@ -747,14 +782,6 @@ def share_ok(share: float, share_disc: float, heldout_disc: float) -> bool:
     return share >= SHARE_PART and share_disc >= SHARE_DISC and heldout_disc >= HELDOUT_PART
 
 
-def _score_job(args: tuple[Fit, str, Fit, float, int]) -> Candidate:
-    f, effect, current, misfit_p, seed = args
-    _restore_warm()
-    net, sessions = _STATE['net'], _STATE['sessions']
-    f = at_least_off(net, sessions, f, effect, current)
-    return judge(net, sessions, current, f, effect, misfit_p, np.random.default_rng(seed))
-
-
 def score_many(
     net: Network,
     sessions: list[Session],
@@ -769,15 +796,14 @@ def score_many(
     with its own seeded generator), in parallel processes like :func:`fit_many`: run one
     after the other they were the serial half of a 136 s session's run."""
     jobs = [(f, e, current, misfit_p, sd) for f, e, sd in zip(fits, effects, seeds, strict=True)]
-    _share(net, sessions)
+    shared = _Shared.of(net, sessions)
     try:
         if n_jobs <= 1 or len(jobs) <= 1:
-            return [_score_job(j) for j in jobs]
-        with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context('fork')) as pool:
+            return [shared.score_job(j) for j in jobs]
+        with shared.pool(n_jobs) as pool:
             return list(pool.map(_score_job, jobs))
     finally:
-        _restore_warm()
-        _STATE.clear()
+        shared.restore()
 
 
 def analyse(net: Network, sessions: list[Session], opts: Options | None = None) -> Result:
