@@ -47,9 +47,15 @@ def read_yaml(path: str | Path, what: str, error: type[ValueError] = ConfigError
     ...", "Model config P is not valid YAML: ...")."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding='utf-8')
     except OSError as err:
         msg = f'Could not read {what.lower()} {p}: {err.strerror or err}'
+        raise error(msg) from err
+    except UnicodeDecodeError as err:
+        msg = (
+            f'{what} {p} is not UTF-8 text (byte 0x{err.object[err.start]:02x} at offset '
+            f'{err.start}): YAML files are read as UTF-8'
+        )
         raise error(msg) from err
     try:
         return load_yaml(text)

@@ -35,8 +35,10 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import ConfigError
+from ..io.config import load_network
 from ..io.errors import BagError, one_line
 from ..io.session import TENSION_TOPIC, TORQUE_TOPIC
+from ..io.stiffness_map import read_map_mean
 from ..io.yamlio import check_output_dir
 from .compare import TOLERANCES, compare_bags
 
@@ -317,6 +319,11 @@ def replay(
         msg = f'--duration must be positive, got {duration}'
         raise ConfigError(msg)
     check_output_dir(out)
+    if not attach:  # the node's files read here first: an error names the file at once
+        if model:
+            load_network(model)
+        if dorsum_map:
+            read_map_mean(dorsum_map)
     # a strap tension received at the same instant as a torque is there for that torque
     items = sorted(_read_inputs(bag), key=lambda it: (it[0], it[1] != TENSION_TOPIC))
     if duration is not None:
