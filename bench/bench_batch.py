@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 from phrii_sim_node.cli.units import execute
-from phrii_sim_node.study.runner import connect, run_units
+from phrii_sim_node.study.runner import Cluster, connect, run_units
 from phrii_sim_node.study.spec import Unit, parse_units
 
 PROTOCOL = """segments:
@@ -65,12 +65,12 @@ def in_process(units: list[Unit]) -> float:
 def on_cluster(units: list[Unit], workers: int, out: Path) -> tuple[float, float]:
     """(start-up, batch wall time) on a fresh local cluster of ``workers`` processes."""
     t0 = time.perf_counter()
-    with connect(None, workers) as client:
+    with connect(Cluster(workers=workers)) as client:
         start = time.perf_counter() - t0
         client.submit(os.getpid).result()  # workers up and importing
         addr = client.scheduler.address
         t0 = time.perf_counter()
-        rep = run_units(units, out, execute, scheduler=addr, log=lambda _: None)
+        rep = run_units(units, out, execute, Cluster(addr), log=lambda _: None)
         wall = time.perf_counter() - t0
     assert len(rep.ran) == len(units) and not rep.failed
     return start, wall

@@ -15,7 +15,7 @@ from phrii_sim_node.cli import design as design_cli
 from phrii_sim_node.cli import gap as gap_cli
 from phrii_sim_node.cli import units
 from phrii_sim_node.io.yamlio import load_yaml
-from phrii_sim_node.study.runner import run_units
+from phrii_sim_node.study.runner import Cluster, run_units
 from phrii_sim_node.study.spec import parse_units
 
 from .conftest import MAP
@@ -62,7 +62,7 @@ def test_batch_equals_units_alone_with_a_worker_killed(
     kill = threading.Thread(target=_killer, args=(cluster, 'phrii-gap-', pids, seen))
     kill.start()
     out = tmp_path / 'batch'
-    rep = run_units(study, out, units.execute, scheduler=cluster.scheduler.address, log=print)
+    rep = run_units(study, out, units.execute, Cluster(cluster.scheduler.address), log=print)
     kill.join()
     assert sorted(rep.ran) == ['gap', 'map', 'plan'] and not rep.failed
     res = {u.id: json.loads((out / 'results' / f'{u.id}.json').read_text()) for u in study}

@@ -7,6 +7,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from phrii_sim_node.io.interrupt import tool_main
+from phrii_sim_node.io.outdir import files_together
+
 from phrii_indentation.analysis import Result, analyse
 from phrii_indentation.bag_io import read_bag
 from phrii_indentation.errors import AnalysisError, BagError, ConfigError, DataError
@@ -69,6 +72,7 @@ def report(result: Result) -> str:
     return '\n'.join(lines)
 
 
+@tool_main(PROG)
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     values: dict[str, Value] = {
@@ -85,11 +89,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             str(values.get('wrench_topic', PARAMS[1].default)),
         )
         result = analyse(streams, cfg)
-        if args.plot:
-            from phrii_indentation.plots import plot_result
+        # the map and its figure appear together, or neither (an earlier pair kept)
+        outs = [args.output, *([args.plot] if args.plot else [])]
+        with files_together(outs[::-1]) as staged:
+            if args.plot:
+                from phrii_indentation.plots import plot_result
 
-            plot_result(result, args.plot)
-        write_map(result, args.output)
+                plot_result(result, staged[0])
+            write_map(result, staged[-1])
     except (BagError, DataError, AnalysisError, ConfigError, OSError) as err:
         print(f'{PROG}: error: {err}', file=sys.stderr)
         return 1

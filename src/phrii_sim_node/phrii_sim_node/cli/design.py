@@ -26,7 +26,11 @@ from ..design.interface import (
 )
 from ..design.study import Design, design, plain
 from ..io.errors import one_line
+from ..io.interrupt import tool_main
+from ..io.outdir import check_replaceable, output_folder
 from ..io.yamlio import check_writable_dir, dump_yaml, read_yaml, write_text_atomic
+
+PLOTS_OWNS = ('*.png',)  # what --plots holds (an earlier run's folder is replaced whole)
 
 NODE = 'phrii_design'
 
@@ -154,16 +158,19 @@ def load_params(path: Path | None, overrides: dict[str, Any]) -> dict[str, Any]:
 
 
 def write_outputs(result: Design, out: Path, plots: Path | None) -> list[Path]:
-    """Write the plots (each atomically) and then DESIGN.yaml (atomically)."""
-    written = []
+    """Write the plots folder (whole, :func:`..io.outdir.output_folder`) and then
+    DESIGN.yaml (atomically)."""
+    written: list[Path] = []
     if plots is not None:
         from ..design.plots import write_figures
 
-        written += write_figures(result, plots)
+        with output_folder(plots, PLOTS_OWNS, 'phrii-design --plots') as tmp:
+            written += [plots / p.name for p in write_figures(result, tmp)]
     write_text_atomic(out, dump_yaml(plain(result.doc)))
     return [*written, out]
 
 
+@tool_main('phrii-design')
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='phrii-design', description=__doc__.split('\n\n')[0])
     ap.add_argument('map', type=Path, help='dorsum stiffness map (phrii-indentation output)')
@@ -189,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         check_writable_dir(args.output.parent)  # before the optimisation, not after it
         if args.plots is not None:
-            check_writable_dir(args.plots)
+            check_replaceable(args.plots, PLOTS_OWNS, 'phrii-design --plots')
         result = design(args.map, params)
         write_outputs(result, args.output, args.plots)
     except (ConfigError, InputError, SolverError, OSError) as err:

@@ -47,7 +47,13 @@ from ..gap.truth.subject import draw_subject, subject_doc
 from ..gap.workflow import Options, analyse, anatomy_sensitivity
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
+from ..io.interrupt import tool_main
+from ..io.outdir import check_replaceable, output_folder
 from ..io.yamlio import check_writable_dir, dump_yaml, load_yaml, write_text_atomic
+
+#: what a run and a plan write into their folders (an earlier run's folder is replaced whole)
+RUN_OWNS = ('report.json', 'report.md', '*.png', 'augmented_model.yaml', 'next_experiment.*')
+PLAN_OWNS = ('power.json', 'power.md')
 
 
 def load_sessions(net: Network, bags: Sequence[str]) -> list[Session]:
@@ -65,7 +71,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..gap.report import augmented_doc, build_report, write_outputs
 
     t0 = time.perf_counter()
-    check_writable_dir(args.out)  # before the fit, not after it
+    check_replaceable(args.out, RUN_OWNS, 'phrii-gap run')  # before the fit, not after it
     config = Path(args.model) if args.model else default_model_config()
     net = configured = load_network(config)  # before any anatomy
     subject = None
@@ -119,7 +125,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         aug_name = 'augmented_model.yaml'
     extra['run_time_s'] = time.perf_counter() - t0
     rep = build_report(net, sessions, res, str(config), aug_name, extra)
-    write_outputs(Path(args.out), rep, sessions, res, aug, files)
+    with output_folder(args.out, RUN_OWNS, 'phrii-gap run') as tmp:
+        write_outputs(tmp, rep, sessions, res, aug, files)
     found = {
         'named': ', '.join(res.selected),
         'ambiguous': 'ambiguous: ' + ', '.join(res.ambiguous),
@@ -239,6 +246,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.anatomy_sd and not args.subjects:
         msg = '--anatomy-sd needs --subjects (the shipped hand has no measured anatomy)'
         raise ConfigError(msg)
+    if args.out is not None:
+        check_replaceable(args.out, PLAN_OWNS, 'phrii-gap plan')  # before the work
     config = Path(args.model) if args.model else default_model_config()
     net = load_network(config)
     protocol = protocol_named(args.protocol)
@@ -269,7 +278,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
             rivals=args.rivals,
             anatomy_sd=tuple(args.anatomy_sd) if args.anatomy_sd else None,
         )
-    text = write_power(rep, Path(args.out) if args.out else None)
+    if args.out is None:
+        text = write_power(rep, None)
+    else:
+        with output_folder(args.out, PLAN_OWNS, 'phrii-gap plan') as tmp:
+            text = write_power(rep, tmp)
     print(text, end='')
     return 0
 
@@ -392,6 +405,7 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+@tool_main('phrii-gap')
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:

@@ -28,7 +28,16 @@ from ..core.model import ContactState, Model, compile_model
 from ..core.outputs import Estimate
 from ..io.config import find_config, load_network
 from ..io.errors import BagError, one_line
-from ..io.yamlio import check_writable_dir, write_atomic, write_text_atomic
+from ..io.interrupt import tool_main
+from ..io.outdir import check_replaceable, output_folder
+from ..io.yamlio import write_atomic, write_text_atomic
+
+#: what each command writes into --out (an earlier run's folder is replaced whole)
+OWNS = {
+    'sweep': ('sweep.csv', 'sweep.png'),
+    'straps': ('straps.csv', 'straps.png'),
+    'summary': ('summary.md', 'summary.png'),
+}
 
 
 def _write_csv(rows: list[dict[str, Any]], path: Path) -> Path:
@@ -322,6 +331,7 @@ def _summary_plot(valid: list[Any], press: dict[tuple[int, int], Any], out: Path
     plt.close(fig)
 
 
+@tool_main('phrii-sim')
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='phrii-sim', description=__doc__.split('\n\n')[0])
     sub = ap.add_subparsers(dest='cmd', required=True)
@@ -360,23 +370,28 @@ def main(argv: list[str] | None = None) -> int:
     sm.add_argument('--out', type=Path, default=Path('out/summary'))
     args = ap.parse_args(argv)
     try:
-        check_writable_dir(args.out)  # before the work, not after it
-        if args.cmd == 'sweep':
-            path = sweep(args.config, args.moments, args.pretensions, args.out)
-            print(f'phrii-sim: wrote {path} and {args.out / "sweep.png"}')
-        elif args.cmd == 'straps':
-            path, best = strap_sweep(
-                args.config,
-                args.stiffness,
-                args.pretensions,
-                args.moment,
-                args.thickening,
-                args.out,
-            )
-            print('\n'.join(best))
-            print(f'phrii-sim: wrote {path} and {args.out / "straps.png"}')
-        else:
-            print(summary(args.estimates, args.out))
+        owns = OWNS[args.cmd]
+        check_replaceable(args.out, owns, f'phrii-sim {args.cmd}')  # before the work
+        with output_folder(args.out, owns, f'phrii-sim {args.cmd}') as tmp:
+            if args.cmd == 'sweep':
+                sweep(args.config, args.moments, args.pretensions, tmp)
+                said = f'phrii-sim: wrote {args.out / "sweep.csv"} and {args.out / "sweep.png"}'
+            elif args.cmd == 'straps':
+                _, best = strap_sweep(
+                    args.config,
+                    args.stiffness,
+                    args.pretensions,
+                    args.moment,
+                    args.thickening,
+                    tmp,
+                )
+                said = '\n'.join(best)
+                said += (
+                    f'\nphrii-sim: wrote {args.out / "straps.csv"} and {args.out / "straps.png"}'
+                )
+            else:
+                said = summary(args.estimates, tmp)
+        print(said)
     except (ConfigError, BagError, InputError, SolverError, OSError) as err:
         print(f'phrii-sim: {one_line(err)}', file=sys.stderr)
         return 1

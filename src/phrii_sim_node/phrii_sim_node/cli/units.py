@@ -2,25 +2,33 @@
 ``phrii-sim straps``) in a scratch folder; what it wrote comes back with a digest of the
 answer (what was named or chosen, with intervals) for the study table.
 
-:func:`execute` runs on a Dask worker: it writes nothing outside its scratch folder, and
-a tool's failure comes back as ``ok: False`` with the tool's one line (a failure on bad
-input is not retried; a worker that dies is, by Dask).
+:func:`execute` runs on a Dask worker, also one of several threads: it writes nothing
+outside its scratch folder, a tool's output is captured per thread, and a unit that
+fails raises :class:`UnitError` (a failed Dask task) with the tool's one line and its
+traceback or error output. A worker that dies is replaced by Dask, which runs the task
+again; the scratch folder a killed worker left is removed by the next unit run there.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
 import io
 import json
 import os
+import shutil
 import socket
+import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable, Sequence
+import traceback
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
+from ..io.outdir import stale_folders
 from ..io.yamlio import load_yaml
 from ..study.runner import Outcome
 from ..study.spec import Unit
@@ -28,22 +36,101 @@ from . import design as design_cli
 from . import gap as gap_cli
 from . import sim as sim_cli
 
+SCRATCH = 'phrii-unit-'  # scratch folders: phrii-unit-PID-XXXX in the temporary folder
+
 
 class ToolError(RuntimeError):
     """The tool exited non-zero; the message is its last line on stderr."""
 
+    def __init__(self, line: str, detail: str = '') -> None:
+        super().__init__(line, detail)
+        self.line, self.detail = line, detail
+
+    def __str__(self) -> str:
+        return self.line
+
+
+class UnitError(RuntimeError):
+    """A unit failed: its one-line reason, and the traceback or tool output behind it."""
+
+    def __init__(self, reason: str, detail: str = '') -> None:
+        super().__init__(reason, detail)
+        self.reason, self.detail = reason, detail
+
+    def __str__(self) -> str:
+        return self.reason
+
+
+class UnitTimeoutError(RuntimeError):
+    """Raised inside a unit's thread when its time is up."""
+
+
+class _PerThread(io.TextIOBase):
+    """Stands in for sys.stdout / sys.stderr: a thread that runs a unit writes to its own
+    buffer, every other thread to the stream underneath (two units on one multi-threaded
+    worker do not see each other's output)."""
+
+    def __init__(self, under: TextIO) -> None:
+        self.under = under
+        self.local = threading.local()
+
+    def _target(self) -> TextIO:
+        buf: TextIO | None = getattr(self.local, 'buf', None)
+        return buf if buf is not None else self.under
+
+    def write(self, s: str) -> int:
+        return self._target().write(s)
+
+    def flush(self) -> None:
+        self._target().flush()
+
+    def writable(self) -> bool:
+        return True
+
+    def fileno(self) -> int:
+        return self.under.fileno()
+
+    def isatty(self) -> bool:
+        return self.under.isatty()
+
+    @property
+    def encoding(self) -> str:  # type: ignore[override]
+        return self.under.encoding
+
+
+_INSTALL = threading.Lock()
+
+
+def _streams() -> tuple[_PerThread, _PerThread]:
+    with _INSTALL:  # once per process; idempotent
+        if not isinstance(sys.stdout, _PerThread):
+            sys.stdout = _PerThread(sys.stdout)
+        if not isinstance(sys.stderr, _PerThread):
+            sys.stderr = _PerThread(sys.stderr)
+        return sys.stdout, sys.stderr
+
+
+@contextlib.contextmanager
+def _captured() -> Iterator[tuple[io.StringIO, io.StringIO]]:
+    out, err = io.StringIO(), io.StringIO()
+    so, se = _streams()
+    so.local.buf, se.local.buf = out, err
+    try:
+        yield out, err
+    finally:
+        so.local.buf = se.local.buf = None
+
 
 def _call(main: Callable[[list[str]], int], argv: Sequence[object]) -> str:
     """Run a tool's ``main``; its stdout, or ToolError with its error line."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    with _captured() as (out, err):
         try:
             rc = main([str(a) for a in argv])
         except SystemExit as ex:  # argparse rejects an option
             rc = ex.code if isinstance(ex.code, int) else 2
     if rc != 0:
         lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
-        raise ToolError(lines[-1] if lines else f'exit status {rc}')
+        raise ToolError(lines[-1] if lines else f'exit status {rc}', err.getvalue())
     return out.getvalue().strip()
 
 
@@ -192,20 +279,65 @@ RUNNERS: dict[str, Callable[[dict[str, Any], Path], dict[str, Any]]] = {
 DROP = ('bag/',)
 
 
-def execute(unit: Unit) -> Outcome:
-    """Run one unit in a scratch folder (on a Dask worker); see the module docstring."""
+@contextlib.contextmanager
+def _deadline(seconds: float | None) -> Iterator[None]:
+    """UnitTimeoutError raised in this thread once ``seconds`` have passed (at the next Python
+    instruction it runs: a long call into compiled code finishes first)."""
+    if not seconds:
+        yield
+        return
+    tid = threading.get_ident()
+    done, lock = threading.Event(), threading.Lock()
+
+    def fire() -> None:
+        done.wait(seconds)
+        with lock:  # never once the block has ended
+            if not done.is_set():
+                ctypes.pythonapi.PyThreadState_SetAsyncExc(
+                    ctypes.c_ulong(tid), ctypes.py_object(UnitTimeoutError)
+                )
+
+    timer = threading.Thread(target=fire, daemon=True)
+    timer.start()
+    try:
+        yield
+    finally:
+        with lock:
+            done.set()
+        timer.join()
+
+
+def scratch_folder() -> Path:
+    """A new scratch folder; those of worker processes that no longer run are removed."""
+    base = Path(tempfile.gettempdir())
+    for old in stale_folders(base, SCRATCH):
+        shutil.rmtree(old, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f'{SCRATCH}{os.getpid()}-', dir=base))
+
+
+def execute(unit: Unit, timeout: float | None = None) -> Outcome:
+    """Run one unit in a scratch folder (on a Dask worker); see the module docstring.
+    ``timeout`` [s]: the unit fails once it has run that long."""
     t0 = time.perf_counter()
     worker = {'host': socket.gethostname(), 'pid': os.getpid()}
-    with tempfile.TemporaryDirectory(prefix='phrii-unit-') as d:
-        tmp = Path(d)
-        try:
+    tmp = scratch_folder()
+    try:
+        with _deadline(timeout):
             result = RUNNERS[unit.kind](unit.params, tmp)
-        except ToolError as err:
-            return {'ok': False, 'error': str(err), 'worker': worker}
         files = {
             str(p.relative_to(tmp)): p.read_bytes()
             for p in sorted(tmp.rglob('*'))
             if p.is_file() and not str(p.relative_to(tmp)).startswith(DROP)
         }
+    except ToolError as err:
+        raise UnitError(err.line, err.detail) from None
+    except UnitTimeoutError:
+        msg = f'timed out after {timeout:g} s (on {worker["host"]}, pid {worker["pid"]})'
+        raise UnitError(msg, traceback.format_exc()) from None
+    except Exception as err:  # a crash inside a tool: the traceback goes to failed/
+        msg = f'{type(err).__name__}: {err}'
+        raise UnitError(' '.join(msg.split()), traceback.format_exc()) from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     elapsed = time.perf_counter() - t0
     return {'ok': True, 'result': result, 'files': files, 'worker': worker, 'elapsed_s': elapsed}

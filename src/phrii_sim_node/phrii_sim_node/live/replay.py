@@ -37,6 +37,7 @@ from typing import Any
 from ..core.errors import ConfigError
 from ..io.config import load_network
 from ..io.errors import BagError, one_line
+from ..io.interrupt import tool_main
 from ..io.session import TENSION_TOPIC, TORQUE_TOPIC
 from ..io.stiffness_map import read_map_mean
 from ..io.yamlio import check_output_dir
@@ -586,10 +587,6 @@ def _timed(
     return n_torque
 
 
-def _on_signal(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def _compare_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog='phrii-replay compare',
@@ -629,6 +626,7 @@ def _compare_main(argv: list[str]) -> int:
     return 0
 
 
+@tool_main('phrii-replay', 'nothing recorded', children=False)
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ['compare']:
@@ -666,7 +664,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--compare', type=Path, metavar='GOLDEN', help='then compare with GOLDEN')
     args = ap.parse_args(argv)
     out = args.out or args.bag.with_name(args.bag.name + '_estimates')
-    signal.signal(signal.SIGTERM, _on_signal)
     try:
         r = replay(
             args.bag,
@@ -683,9 +680,6 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, ConfigError, OSError) as err:
         print(f'phrii-replay: {one_line(err)}', file=sys.stderr)
         return 1
-    except KeyboardInterrupt as err:
-        print(f'phrii-replay: interrupted{"; " + str(err) if str(err) else ""}', file=sys.stderr)
-        return 130
     lost = 'not known' if r.lost < 0 else str(r.lost)
     skipped = 'not reported' if r.skipped < 0 else str(r.skipped)
     print(

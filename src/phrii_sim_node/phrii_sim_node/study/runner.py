@@ -5,6 +5,7 @@ Layout of a study's output folder::
     results/ID.json   the unit's result (written last, atomically: it exists = done)
     units/ID/         the tool's own outputs for the unit (renamed in whole before that)
     failed/ID.txt     the one-line reason of a unit that failed (gone once it succeeds)
+    failed/ID.traceback.txt  beside it: the traceback or the tool's error output
 
 Workers compute; only this process writes, so a worker killed mid-task leaves nothing
 behind (Dask reschedules the task on another worker) and the output folder needs no file
@@ -16,16 +17,15 @@ from __future__ import annotations
 import fcntl
 import json
 import logging
-import os
-import shutil
-import tempfile
 import time
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from ..io.outdir import output_folder
 from ..io.yamlio import write_text_atomic
 from .errors import StudyError
 from .spec import Unit
@@ -82,8 +82,9 @@ class Store:
         self.units.mkdir(parents=True, exist_ok=True)
         dest = self.units / unit.id
         if files:
-            tmp = Path(tempfile.mkdtemp(prefix=f'.{unit.id}.', dir=self.units))
-            try:
+            # whole or not at all, also over a folder left by a run stopped between the
+            # swap and the result file
+            with output_folder(dest, ('*', '.*'), 'phrii-batch') as tmp:
                 for rel, data in files.items():
                     p = (tmp / rel).resolve()
                     if tmp.resolve() not in p.parents:
@@ -91,11 +92,6 @@ class Store:
                         raise StudyError(msg)
                     p.parent.mkdir(parents=True, exist_ok=True)
                     p.write_bytes(data)
-                if dest.exists():  # left by a run stopped between the rename and the result
-                    shutil.rmtree(dest)
-                os.replace(tmp, dest)
-            finally:
-                shutil.rmtree(tmp, ignore_errors=True)
         doc = {
             'unit': {**unit.doc(), 'digest': unit.digest},
             'result': outcome['result'],
@@ -106,9 +102,15 @@ class Store:
         }
         write_text_atomic(self.result_path(unit), json.dumps(doc, indent=1, sort_keys=True) + '\n')
         (self.failed / f'{unit.id}.txt').unlink(missing_ok=True)
+        (self.failed / f'{unit.id}.traceback.txt').unlink(missing_ok=True)
 
-    def fail(self, unit: Unit, reason: str) -> None:
+    def fail(self, unit: Unit, reason: str, detail: str = '') -> None:
         write_text_atomic(self.failed / f'{unit.id}.txt', reason + '\n')
+        tb = self.failed / f'{unit.id}.traceback.txt'
+        if detail:
+            write_text_atomic(tb, detail if detail.endswith('\n') else detail + '\n')
+        else:
+            tb.unlink(missing_ok=True)
 
     def records(self, units: list[Unit]) -> list[dict[str, Any]]:
         return [d for d in (self.read(u) for u in units) if d is not None]
@@ -137,38 +139,104 @@ def _distributed() -> Any:
     return dask.distributed
 
 
+def default_workers() -> int:
+    """Worker processes of the embedded cluster: the cores this process may use (CPU
+    affinity and cgroup quotas counted, as Dask counts them)."""
+    from dask.system import CPU_COUNT
+
+    return max(1, int(CPU_COUNT))
+
+
+@dataclass
+class Cluster:
+    """Where the units run: an existing scheduler (``scheduler`` address or
+    ``scheduler_file``), else an embedded local cluster of ``workers`` processes."""
+
+    scheduler: str | None = None
+    scheduler_file: Path | None = None
+    workers: int | None = None
+    dashboard: bool = False  # the embedded cluster's dashboard, on 127.0.0.1 (any free port)
+    wait_workers: float = 60.0  # [s] longest wait for a first worker
+
+    def check(self) -> None:
+        """Refuse what cannot be honoured, before anything starts."""
+        if self.scheduler and self.scheduler_file:
+            msg = '--scheduler and --scheduler-file: give one of them'
+            raise StudyError(msg)
+        if self.workers is not None and self.workers < 1:
+            msg = f'--workers {self.workers}: needs at least 1'
+            raise StudyError(msg)
+        if self.workers is not None and (self.scheduler or self.scheduler_file):
+            msg = (
+                f'--workers {self.workers}: the embedded cluster only; a running scheduler '
+                'has the workers started for it (dask worker --nworkers N)'
+            )
+            raise StudyError(msg)
+        if self.dashboard and (self.scheduler or self.scheduler_file):
+            msg = '--dashboard: the embedded cluster only (a running scheduler has its own)'
+            raise StudyError(msg)
+        if self.scheduler_file is not None and not self.scheduler_file.is_file():
+            msg = f'--scheduler-file {self.scheduler_file}: no such file'
+            raise StudyError(msg)
+        if not self.wait_workers > 0.0:
+            msg = f'--wait-workers {self.wait_workers}: needs a positive time [s]'
+            raise StudyError(msg)
+
+
 @contextmanager
-def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
-    """A Dask client: on the cluster at ``scheduler``, else on a local cluster of worker
-    processes (one thread each: a unit is a single-threaded solver run) on loopback."""
+def connect(cluster: Cluster, log: Callable[[str], None] = print) -> Iterator[Any]:
+    """A Dask client with at least one worker: on the running cluster ``cluster`` names,
+    else on a local cluster of worker processes (one thread each: a unit is a
+    single-threaded solver run) on loopback. No worker within ``wait_workers`` seconds
+    raises StudyError."""
     dist = _distributed()
     Client, LocalCluster = dist.Client, dist.LocalCluster
-    if scheduler:
+    if cluster.scheduler or cluster.scheduler_file:
+        where = cluster.scheduler or f'the scheduler in {cluster.scheduler_file}'
         try:
-            client = Client(scheduler, timeout='10s')
-        except (OSError, TimeoutError, ValueError) as err:
-            msg = f'Could not reach the Dask scheduler at {scheduler}: {err}'
+            if cluster.scheduler_file is not None:
+                client = Client(scheduler_file=str(cluster.scheduler_file), timeout='10s')
+            else:
+                client = Client(cluster.scheduler, timeout='10s')
+        except (OSError, TimeoutError, ValueError, KeyError) as err:
+            msg = f'Could not reach the Dask scheduler at {where}: {err}'
             raise StudyError(msg) from err
         try:
+            _wait_for_workers(client, where, cluster.wait_workers, log)
             yield client
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
+    local = LocalCluster(
+        n_workers=cluster.workers or default_workers(),
         threads_per_worker=1,
         processes=True,
         host='127.0.0.1',
-        dashboard_address=None,
-        # no dashboard, and its HTTP server (health checks) on loopback too, any free port
-        scheduler_kwargs={'dashboard_address': '127.0.0.1:0'},
+        # the scheduler's HTTP server (health checks, and the dashboard when asked for)
+        # on loopback too, any free port
+        dashboard_address='127.0.0.1:0' if cluster.dashboard else None,
+        scheduler_kwargs={} if cluster.dashboard else {'dashboard_address': '127.0.0.1:0'},
         silence_logs=logging.ERROR,
     )
     try:
-        with Client(cluster) as client:
+        with Client(local) as client:
             yield client
     finally:
-        cluster.close()
+        local.close()
+
+
+def _wait_for_workers(client: Any, where: str, timeout: float, log: Callable[[str], None]) -> None:
+    if client.scheduler_info().get('workers'):
+        return
+    log(f'waiting up to {timeout:g} s for a Dask worker to join {where} (none yet)')
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except TimeoutError as err:
+        msg = (
+            f'no Dask worker joined {where} within {timeout:g} s (start some: dask worker '
+            'ADDRESS; or --wait-workers S)'
+        )
+        raise StudyError(msg) from err
 
 
 @dataclass
@@ -180,16 +248,54 @@ class RunReport:
     wall_s: float = 0.0
 
 
+@dataclass
+class Policy:
+    """Per unit: Dask retries after a failure (a failure on bad input fails again), and a
+    time limit [s] (None: none)."""
+
+    retries: int = 0
+    timeout: float | None = None
+
+
+def _outcome_of(fut: Any) -> tuple[Outcome | None, str, str]:
+    """(outcome, reason, detail): the result of a finished task, or why it failed."""
+    try:
+        return fut.result(), '', ''
+    except Exception as err:  # the task raised, or killed its workers too often
+        detail = str(getattr(err, 'detail', '') or '')
+        if not detail:
+            tb = fut.traceback()
+            detail = ''.join(traceback.format_exception(type(err), err, tb))
+        reason = ' '.join(str(err).split()) or type(err).__name__
+        if not hasattr(err, 'detail'):
+            reason = f'{type(err).__name__}: {reason}'
+        return None, reason, detail
+
+
+def _status(client: Any, keys: set[str]) -> int:
+    """How many of ``keys`` a worker is running now."""
+    try:
+        busy = client.processing()
+    except Exception:  # the scheduler is busy or going: no count this time
+        return -1
+    return sum(1 for ks in busy.values() for k in ks if k in keys)
+
+
 def run_units(
     units: list[Unit],
     out: Path,
-    execute: Executor,
-    scheduler: str | None = None,
-    workers: int | None = None,
+    execute: Callable[..., Outcome],
+    cluster: Cluster | None = None,
     log: Callable[[str], None] = print,
+    policy: Policy | None = None,
+    progress_s: float = 10.0,
 ) -> RunReport:
-    """Run the units not done yet as Dask tasks; write each result as it arrives."""
-    as_completed = _distributed().as_completed
+    """Run the units not done yet as Dask tasks; write each result as it arrives. Logs
+    what was submitted, a line every ``progress_s`` seconds (running, done, failed), and
+    each unit as it ends."""
+    dist = _distributed()
+    cluster = cluster or Cluster()
+    policy = policy or Policy()
     t0 = time.perf_counter()
     store = Store(out)
     with _lock(out):
@@ -199,27 +305,61 @@ def run_units(
             log(f'{len(done)} of {len(units)} units already done (skipped)')
         if not todo:
             return rep
-        with connect(scheduler, workers) as client:
+        with connect(cluster, log) as client:
+            if client.dashboard_link and (
+                cluster.dashboard or cluster.scheduler_file or cluster.scheduler
+            ):
+                log(f'dashboard: {client.dashboard_link}')
             by_key = {}
             for u in todo:
                 # the key names the spec: two runs of one unit on one cluster share the task
-                fut = client.submit(execute, u, key=f'phrii-{u.id}-{u.digest}', pure=False)
+                fut = client.submit(
+                    execute,
+                    u,
+                    policy.timeout,
+                    key=f'phrii-{u.id}-{u.digest}',
+                    pure=False,
+                    retries=policy.retries,
+                )
                 by_key[fut.key] = (u, fut)
-            for fut in as_completed([f for _, f in by_key.values()]):
-                u, _ = by_key[fut.key]
-                try:
-                    outcome = fut.result()
-                except Exception as err:  # the task raised, or killed its workers too often
-                    outcome = {'ok': False, 'error': f'{type(err).__name__}: {err}'}
-                if outcome.get('ok'):
-                    store.write(u, outcome)
-                    rep.ran.append(u.id)
-                    log(f'done {u.id} ({outcome.get("elapsed_s", 0.0):.1f} s)')
-                else:
-                    reason = ' '.join(str(outcome.get('error')).split())
-                    store.fail(u, reason)
-                    rep.failed[u.id] = reason
-                    log(f'FAILED {u.id}: {reason}')
-                fut.release()
+            n = len(todo)
+            log(f'submitted {n}/{n} units to {len(client.scheduler_info()["workers"])} worker(s)')
+            pending = set(by_key)
+            seq = dist.as_completed([f for _, f in by_key.values()])
+            next_line = time.monotonic() + progress_s
+            while pending:
+                batch = _next(seq, min(1.0, progress_s))
+                for fut in batch:
+                    u, _ = by_key[fut.key]
+                    pending.discard(fut.key)
+                    outcome, reason, detail = _outcome_of(fut)
+                    if outcome is not None:
+                        store.write(u, outcome)
+                        rep.ran.append(u.id)
+                        log(f'done {u.id} ({outcome.get("elapsed_s", 0.0):.1f} s)')
+                    else:
+                        store.fail(u, reason, detail)
+                        rep.failed[u.id] = reason
+                        log(f'FAILED {u.id}: {reason}')
+                    fut.release()
+                if pending and time.monotonic() >= next_line:
+                    running = _status(client, pending)
+                    r = f'{running} running, ' if running >= 0 else ''
+                    log(
+                        f'{r}{len(rep.ran)} done, {len(rep.failed)} failed, '
+                        f'{len(pending)} to go of {n} ({time.perf_counter() - t0:.0f} s)'
+                    )
+                    next_line = time.monotonic() + progress_s
     rep.wall_s = time.perf_counter() - t0
     return rep
+
+
+def _next(seq: Any, timeout: float) -> list[Any]:
+    """The futures that finished within ``timeout`` seconds (maybe none)."""
+    got: list[Any] = []
+    deadline = time.monotonic() + timeout
+    while not got and time.monotonic() < deadline:
+        got = seq.next_batch(block=False)
+        if not got:
+            time.sleep(0.05)
+    return list(got)
