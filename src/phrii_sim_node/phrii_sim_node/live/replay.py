@@ -12,6 +12,13 @@ any load. ``phrii-replay compare OUT GOLDEN`` checks an output against
 a golden bag within stated tolerances. The node runs in its own process, which never
 outlives the replay; the output bag is written under a temporary name beside the
 output and renamed when complete, and an existing path is never overwritten.
+
+The recording is flushed to disk in small chunks as it goes (every 64 KiB or 0.5 s), so a
+replay killed outright (SIGKILL, the OOM killer, a power loss) leaves its hidden folder
+``.OUT.rec-PID-*`` beside the output with what was written; the next replay into the same
+output names it, and ``phrii-replay recover FOLDER`` makes a complete bag of it (rosbags
+and ``ros2 bag`` open it). A write error (a full disk) stops the replay at once, naming
+the file.
 """
 
 from __future__ import annotations
@@ -26,7 +33,6 @@ import signal
 import struct
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -38,6 +44,7 @@ from ..core.errors import ConfigError
 from ..io.config import load_network
 from ..io.errors import BagError, one_line
 from ..io.interrupt import tool_main
+from ..io.outdir import sibling, stale_siblings
 from ..io.session import TENSION_TOPIC, TORQUE_TOPIC
 from ..io.stiffness_map import read_map_mean
 from ..io.yamlio import check_output_dir
@@ -54,6 +61,8 @@ INPUTS = {TORQUE_TOPIC: 'sensor_msgs/msg/JointState', TENSION_TOPIC: 'phrii_msgs
 ACK_TOPIC = '/phrii/input_ack'  # the node's answer to a strap tension (ack_inputs)
 CLOCK_ACK_TOPIC = '/phrii/clock_ack'  # its clock after each /clock, and max_stamp_lead
 ACK_TOPICS = (ACK_TOPIC, CLOCK_ACK_TOPIC)
+FLUSH_BYTES = 64 * 1024  # a chunk is written out at this size ...
+FLUSH_S = 0.5  # [s] ... or this age, whichever comes first
 ANSWER_TIMEOUT = 30.0  # [s] lockstep: longest wait for one answer before giving up
 # warm-up probes are stamped 1 ns after 0 s: their answers are told apart and not recorded
 PROBE_NS = 1
@@ -178,13 +187,16 @@ class _Recorder:
     """Subscribes to the outputs on its own thread and writes them to the bag as they
     come; the replay thread waits on it for answers."""
 
-    def __init__(self, node: Any, writer: Any, lockstep: bool) -> None:
+    def __init__(self, node: Any, writer: Any, lockstep: bool, path: Path) -> None:
         from rclpy.qos import QoSProfile
         from rclpy.serialization import deserialize_message
 
         from ..io.bags import typestore
 
         self.writer = writer
+        self.path = path  # of the recording, for the error a write meets
+        self.error: OSError | None = None  # the write error that ended the recording
+        self.flushed = time.monotonic()
         self.lockstep = lockstep
         self.cond = threading.Condition()
         self.counts = {k: 0 for k in OUTPUTS}
@@ -269,9 +281,35 @@ class _Recorder:
                     self.first_reason = disp.reason
             # lockstep: logged at the output's own stamp, so two runs give the same bag
             t_ns = _stamp_ns(data) if self.lockstep and header_first else time.time_ns()
-            self.writer.write(self.conns[topic], t_ns, data)
+            try:
+                self.writer.write(self.conns[topic], t_ns, data)
+                self._flush()
+            except OSError as err:  # a full disk: the replay stops, naming the file
+                self.error, self.recording = err, False
+                self.cond.notify_all()
+                return
             self.counts[topic] += 1
             self.cond.notify_all()
+
+    def _flush(self) -> None:
+        """Write the pending MCAP chunk out once it is FLUSH_BYTES or FLUSH_S old, so a
+        killed replay loses at most that (sqlite3 commits on its own)."""
+        st = getattr(self.writer, 'storage', None)
+        chunk = getattr(st, 'chunk', None)
+        if st is None or chunk is None or not chunk.bio.tell():
+            return
+        now = time.monotonic()
+        if chunk.bio.tell() >= FLUSH_BYTES or now - self.flushed >= FLUSH_S:
+            st.close_chunk()
+            st.bio.flush()
+            self.flushed = now
+
+    def check(self) -> None:
+        """Raise BagError once a write of the recording has failed."""
+        if self.error is not None:
+            err = self.error
+            msg = f'could not write the recording {self.path}: {err.strerror or err}'
+            raise BagError(msg) from err
 
     def wait(
         self, cond: Callable[[], bool], timeout: float, child: _Child | None, what: str
@@ -285,6 +323,7 @@ class _Recorder:
                 if left <= 0.0:
                     return False
                 self.cond.wait(min(left, 0.2))
+                self.check()
                 if child is not None:
                     child.check(what)
         return True
@@ -334,7 +373,15 @@ def replay(
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
-    tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', dir=out.parent))
+    for old in stale_siblings(out, 'rec'):
+        log(f'phrii-replay: an interrupted recording is kept in {old}: phrii-replay recover {old}')
+    tmp = sibling(out, 'rec')
+    try:
+        (tmp / 'target').write_text(f'{Path(os.path.abspath(out))}\n')  # for recover
+    except OSError as err:
+        shutil.rmtree(tmp, ignore_errors=True)
+        msg = f'could not write in {out.parent}: {err.strerror or err}'
+        raise BagError(msg) from err
     tmp_bag = tmp / 'bag'
     child = None
     if not attach:
@@ -359,7 +406,7 @@ def replay(
         plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
         writer = Writer(tmp_bag, version=9, storage_plugin=plugin)
         writer.open()
-        rec = _Recorder(node, writer, lockstep)
+        rec = _Recorder(node, writer, lockstep, tmp_bag)
         in_qos = QoSProfile(depth=1000)
         in_qos.reliability = qos_profile_sensor_data.reliability
         pubs = {t: node.create_publisher(_ros_class(mt), t, in_qos) for t, mt in INPUTS.items()}
@@ -515,7 +562,8 @@ def replay(
 
 
 def _abandon(err: BaseException, tmp: Path, tmp_bag: Path, writer: Any, rec: Any) -> None:
-    """After a failure: keep what was recorded (closed, and said where), else tidy up."""
+    """After a failure: keep what was recorded (closed, and said where), else tidy up (also
+    a recording that cannot be closed, as on a full disk: nothing of it is usable)."""
     kept = False
     if writer is not None and rec is not None:
         with contextlib.suppress(Exception), rec.cond:
@@ -524,10 +572,15 @@ def _abandon(err: BaseException, tmp: Path, tmp_bag: Path, writer: Any, rec: Any
             kept = sum(rec.counts.values()) > 0
     if not kept:
         shutil.rmtree(tmp, ignore_errors=True)
-    elif err.args and isinstance(err.args[0], str):
-        err.args = (f'{err.args[0]}; the partial recording is kept in {tmp_bag}', *err.args[1:])
+    note = f'the partial recording is kept in {tmp_bag}' if kept else ''
+    if not kept and rec is not None and rec.error is not None:
+        note = f'the incomplete recording {tmp_bag} was removed'
+    if not note:
+        return
+    if err.args and isinstance(err.args[0], str):
+        err.args = (f'{err.args[0]}; {note}', *err.args[1:])
     else:
-        err.args = (f'the partial recording is kept in {tmp_bag}',)
+        err.args = (note,)
 
 
 def _warm_up(
@@ -582,9 +635,67 @@ def _timed(
         clock(_stamp_ns(data))
         pubs[topic].publish(data)  # checked CDR bytes, as recorded
         n_torque += topic == TORQUE_TOPIC
+        rec.check()
         if child is not None and n_torque % 1000 == 0:
             child.check('replaying')
     return n_torque
+
+
+def recover(folder: Path, out: Path | None = None) -> tuple[Path, int, int]:
+    """A complete bag from the hidden folder a killed replay left (see the module
+    docstring), at ``out`` (default: the output that replay was writing); the folder is
+    removed once the bag is written. Returns (bag, messages, bytes dropped)."""
+    from ..io.salvage import recover_mcap
+
+    src = folder / 'bag' if (folder / 'bag').is_dir() else folder
+    if out is None:
+        target = folder / 'target'
+        if not target.is_file():
+            msg = f'{folder}: no target file; give the output with -o'
+            raise ConfigError(msg)
+        out = Path(target.read_text().strip())
+    check_output_dir(out)
+    if (src / 'metadata.yaml').is_file():  # closed before it was moved: complete as it is
+        os.replace(src, out)
+        n, dropped = -1, 0
+    else:
+        files = sorted(src.glob('*.mcap'))
+        if len(files) != 1:
+            what = (
+                'an sqlite3 recording (not recoverable here)'
+                if list(src.glob('*.db3'))
+                else (f'{len(files)} mcap files')
+            )
+            msg = f'{src}: expected one .mcap file, found {what}'
+            raise BagError(msg)
+        try:
+            n, dropped = recover_mcap(files[0], out)
+        except BaseException:
+            shutil.rmtree(out, ignore_errors=True)
+            raise
+    if folder != src or not src.exists():
+        shutil.rmtree(folder, ignore_errors=True)
+    return out, n, dropped
+
+
+def _recover_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(
+        prog='phrii-replay recover',
+        description='make a complete bag of the hidden folder (.OUT.rec-PID-*) a killed '
+        'replay left: what was flushed (all but the last 0.5 s or 64 KiB) is kept',
+    )
+    ap.add_argument('folder', type=Path, help='the folder the replay named, or its bag/')
+    ap.add_argument('-o', '--out', type=Path, help='bag to write (default: the replay output)')
+    args = ap.parse_args(argv)
+    folder = args.folder.parent if args.folder.name == 'bag' else args.folder
+    try:
+        bag, n, dropped = recover(folder, args.out)
+    except (BagError, ConfigError, OSError) as err:
+        print(f'phrii-replay recover: {one_line(err)}', file=sys.stderr)
+        return 1
+    said = 'complete already' if n < 0 else f'{n} messages, {dropped} bytes of a cut record dropped'
+    print(f'phrii-replay recover: wrote {bag} ({said})')
+    return 0
 
 
 def _compare_main(argv: list[str]) -> int:
@@ -631,9 +742,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ['compare']:
         return _compare_main(argv[1:])
+    if argv[:1] == ['recover']:
+        return _recover_main(argv[1:])
     ap = argparse.ArgumentParser(
         prog='phrii-replay',
-        description=__doc__.split('\n\n')[0] + ' (phrii-replay compare -h: the comparison)',
+        description=__doc__.split('\n\n')[0]
+        + ' (phrii-replay compare -h: the comparison; phrii-replay recover -h: a killed '
+        "replay's recording)",
     )
     ap.add_argument('bag', type=Path, help='session bag (rosbag2 directory, mcap or sqlite3)')
     ap.add_argument('-o', '--out', type=Path, help='output bag (default: BAG_estimates)')
