@@ -108,7 +108,7 @@ def _bad_values(path: Path, what: str) -> None:
         s = dataclasses.replace(s, wrench=wrench)
     else:
         stamps = s.pose_ns.copy()
-        stamps[[50, 51]] = stamps[[51, 50]]
+        stamps[51] = stamps[50]
         s = dataclasses.replace(s, pose_ns=stamps)
     synth.write_bag(s, path)
 
@@ -142,10 +142,10 @@ BAD_BAGS: dict[str, tuple[Callable[[Path], Path | None], str, str]] = {
         'DataError',
         r'/nano17/wrench: non-finite value \(NaN or inf\) in message 100',
     ),
-    'out_of_order': (
-        lambda p: _bad_values(p, 'order'),
+    'repeated_stamp': (
+        lambda p: _bad_values(p, 'repeat'),
         'DataError',
-        r'/phantom/pose: header stamps out of order at message 51',
+        r'/phantom/pose: header stamp repeated at message 51 \([0-9.]+ s, as message 50; 1 ',
     ),
 }
 

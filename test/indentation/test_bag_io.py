@@ -37,6 +37,22 @@ def test_read_both_formats(storage: str, small: synth.Session, tmp_path: Path) -
     np.testing.assert_array_equal(same.force, streams.force)
 
 
+def test_receive_jitter_is_judged_by_header_stamps(small: synth.Session, tmp_path: Path) -> None:
+    """Messages received up to 3 ms late (a busy recorder) land out of header-stamp order in
+    the bag; the streams are taken in header-stamp order and equal the unjittered ones."""
+    import dataclasses
+
+    rng = np.random.default_rng(29)
+    late = rng.integers(0, 3_000_000, len(small.pose_recv_ns))
+    jittered = dataclasses.replace(small, pose_recv_ns=small.pose_recv_ns + late)
+    recv_order = np.argsort(jittered.pose_recv_ns, kind='stable')
+    assert (np.diff(small.pose_ns[recv_order]) < 0).any()  # the bag order is not stamp order
+    synth.write_bag(jittered, tmp_path / 'b')
+    streams, ref = bag_io.read_bag(tmp_path / 'b'), small.streams()
+    np.testing.assert_array_equal(streams.pose_t, ref.pose_t)
+    np.testing.assert_array_equal(streams.position, ref.position)
+
+
 def test_custom_topic_names(small: synth.Session, tmp_path: Path) -> None:
     synth.write_bag(small, tmp_path / 'b', pose_topic='/p', wrench_topic='/w')
     assert len(bag_io.read_bag(tmp_path / 'b', '/p', '/w').force) == len(small.wrench_ns)

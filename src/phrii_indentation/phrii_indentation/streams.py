@@ -31,7 +31,12 @@ class Streams:
     source: str = ''
 
 
-def _check(topic: str, stamp_ns: NDArray[np.int64], values: NDArray[np.float64]) -> None:
+def _check(
+    topic: str, stamp_ns: NDArray[np.int64], values: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The stream in header-stamp order (the order messages were received in may jitter:
+    it is not the order they were measured in); raises DataError for too few messages, a
+    non-finite value or a header stamp that repeats."""
     if len(stamp_ns) < 2:
         msg = f'{topic}: {len(stamp_ns)} messages, need at least 2'
         raise DataError(msg)
@@ -39,14 +44,17 @@ def _check(topic: str, stamp_ns: NDArray[np.int64], values: NDArray[np.float64])
     if len(bad):
         msg = f'{topic}: non-finite value (NaN or inf) in message {bad[0]} ({len(bad)} in all)'
         raise DataError(msg)
-    back = np.flatnonzero(np.diff(stamp_ns) <= 0)
-    if len(back):
-        i = back[0] + 1
+    order = np.argsort(stamp_ns, kind='stable')
+    sorted_ns = stamp_ns[order]
+    same = np.flatnonzero(np.diff(sorted_ns) == 0)
+    if len(same):
+        first, again = sorted(order[same[0] : same[0] + 2].tolist())
         msg = (
-            f'{topic}: header stamps out of order at message {i} '
-            f'({stamp_ns[i] * 1e-9:.6f} s after {stamp_ns[i - 1] * 1e-9:.6f} s)'
+            f'{topic}: header stamp repeated at message {again} ({stamp_ns[again] * 1e-9:.6f} s, '
+            f'as message {first}; {len(same)} repeats in all)'
         )
         raise DataError(msg)
+    return sorted_ns, values[order]
 
 
 def make_streams(
@@ -63,16 +71,16 @@ def make_streams(
 ) -> Streams:
     """Validate header stamps [ns] and values, then build the streams.
 
-    Raises DataError naming the topic and message when a stream is too short,
-    holds a NaN, has stamps that do not strictly increase, or when the two
+    Each stream is put in header-stamp order. Raises DataError naming the topic and
+    message when a stream is too short, holds a NaN, repeats a stamp, or when the two
     streams do not overlap in time.
     """
     pose_ns = np.asarray(pose_ns, dtype=np.int64)
     wrench_ns = np.asarray(wrench_ns, dtype=np.int64)
     position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
     force = np.asarray(force, dtype=np.float64).reshape(-1, 3)
-    _check(pose_topic, pose_ns, position)
-    _check(wrench_topic, wrench_ns, force)
+    pose_ns, position = _check(pose_topic, pose_ns, position)
+    wrench_ns, force = _check(wrench_topic, wrench_ns, force)
     lo, hi = max(pose_ns[0], wrench_ns[0]), min(pose_ns[-1], wrench_ns[-1])
     if hi <= lo:
         msg = f'{pose_topic} and {wrench_topic} do not overlap in time (header stamps)'

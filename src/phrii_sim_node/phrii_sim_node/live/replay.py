@@ -157,6 +157,10 @@ class _Child:
         code = self.proc.poll()
         if code is None:
             return
+        if code < 0:  # a signal, not an error of its own: its last log line is no cause
+            name = signal.Signals(-code).name
+            msg = f'sim_node was ended by {name} (from outside the replay) while {what}'
+            raise ConfigError(msg)
         lines = [ln for ln in self.log.read_text(errors='replace').splitlines() if ln.strip()]
         said = [ln for ln in lines if ln.startswith('sim_node:')] or lines[-1:] or ['no output']
         msg = f'sim_node exited ({code}) while {what}: {one_line(said[-1])[:500]}'
