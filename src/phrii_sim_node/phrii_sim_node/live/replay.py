@@ -157,9 +157,11 @@ class _Child:
         code = self.proc.poll()
         if code is None:
             return
-        if code < 0:  # a signal, not an error of its own: its last log line is no cause
-            name = signal.Signals(-code).name
-            msg = f'sim_node was ended by {name} (from outside the replay) while {what}'
+        # ended from outside (a signal, or rclpy's own handler for one: status 0), not by
+        # an error of its own: its last log line is no cause
+        if code <= 0:
+            how = f'by {signal.Signals(-code).name}' if code < 0 else 'with status 0'
+            msg = f'sim_node was ended from outside the replay ({how}) while {what}'
             raise ConfigError(msg)
         lines = [ln for ln in self.log.read_text(errors='replace').splitlines() if ln.strip()]
         said = [ln for ln in lines if ln.startswith('sim_node:')] or lines[-1:] or ['no output']
@@ -356,6 +358,8 @@ def replay(
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosgraph_msgs.msg import Clock
 
+    for old in stale_siblings(out, 'rec'):
+        log(f'phrii-replay: an interrupted recording is kept in {old}: phrii-replay recover {old}')
     if not rate > 0.0:
         msg = f'--rate must be positive, got {rate}'
         raise ConfigError(msg)
@@ -377,8 +381,6 @@ def replay(
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
-    for old in stale_siblings(out, 'rec'):
-        log(f'phrii-replay: an interrupted recording is kept in {old}: phrii-replay recover {old}')
     tmp = sibling(out, 'rec')
     try:
         (tmp / 'target').write_text(f'{Path(os.path.abspath(out))}\n')  # for recover
