@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
 
 from ..io import session as ses
 from ..io.errors import BagError
@@ -221,7 +220,15 @@ def _windows(a: float, b: float, is_ramp: bool) -> list[tuple[float, float]]:
 
 
 def _trimmed(y: FloatArray) -> FloatArray:
-    return np.asarray(stats.trim_mean(y, TRIM, axis=0))
+    """(k,) mean of each column of ``y`` (n, k) with the lowest and highest :data:`TRIM`
+    of its values left out: ``scipy.stats.trim_mean(y, TRIM, axis=0)`` step for step (the
+    same partition and the same summation order, so the same bits; tested), without
+    importing scipy.stats (half a second of every run's start)."""
+    a = np.moveaxis(np.asarray(y, dtype=float), 0, -1)
+    n = a.shape[-1]
+    lo = int(TRIM * n)
+    part = np.partition(a, (lo, n - lo - 1), -1)
+    return np.asarray(np.mean(part[..., lo : n - lo], axis=-1))
 
 
 def noise_of_windows(

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
+from scipy.special import chdtrc
 
 from ..core.anatomy import Anatomy, personalise, perturbed
 from ..core.network import Network
@@ -219,7 +219,7 @@ def by_condition(z: FloatArray, sessions: list[Session]) -> list[dict[str, Any]]
                         'n': n,
                         'rms': math.sqrt(chi2 / n),
                         'mean': float(e.mean()),
-                        'p': float(stats.chi2.sf(chi2, n)),
+                        'p': float(chdtrc(n, chi2)),
                     }
                 )
             out.append({'condition': cond, 'channel': ch, 'bins': rows})
@@ -713,7 +713,7 @@ def rival_explanations(cands: list[Candidate]) -> list[str]:
 
 def noise_p(chi2: float, n_res: float, k: float) -> float:
     """Probability of a chi-square this large under the noise alone."""
-    return float(stats.chi2.sf(chi2, max(n_res - k, 1)))
+    return float(chdtrc(max(n_res - k, 1), chi2))  # scipy.stats.chi2.sf's own function
 
 
 def still_misfits(c: Candidate) -> bool:
