@@ -358,6 +358,18 @@ def _restore_warm() -> None:
         s.runner.restore(w)
 
 
+Job = tuple[tuple[str, ...], dict[str, float], str | None, int]
+
+
+def _longest_first(job: Job) -> tuple[bool, bool]:
+    """Sort key that starts the longest jobs first, so that the others fill the other
+    processes meanwhile: a relaxing model is solved at 5x the instants (8757 against 1813
+    on a 136 s session), an effect of :data:`catalogue.EVERY_START` is fitted from each
+    of its starts."""
+    effects, _, new, _ = job
+    return 'viscoelastic_relaxation' not in effects, new not in catalogue.EVERY_START
+
+
 def fit_many(
     net: Network,
     sessions: list[Session],
@@ -367,9 +379,7 @@ def fit_many(
     """Fits in parallel processes (fork: the runners' warm starts come along)."""
     if len(jobs) <= 1:
         return [fit_variant(net, sessions, *j) for j in jobs]
-    # a relaxing model is solved at 5x the instants (8757 against 1813 on a 136 s session):
-    # those fits start first, so that the others fill the other process meanwhile
-    order = sorted(range(len(jobs)), key=lambda i: 'viscoelastic_relaxation' not in jobs[i][0])
+    order = sorted(range(len(jobs)), key=lambda i: _longest_first(jobs[i]))
     _share(net, sessions)
     try:
         if n_jobs <= 1:
@@ -399,11 +409,7 @@ def refine(
     only the chosen fit; continuing only the rivals within half of the best's drop, 10%.)"""
     # tempered: under model-form error every candidate lowers the bare BIC (by thousands on
     # a mismatched subject), and refining them all cost 166 s of a 136 s session's run
-    todo = [
-        i
-        for i, f in enumerate(fits)
-        if not f.failed and disc.tempered_evidence(current, f) > BIC_MARGIN
-    ]
+    todo = [i for i, f in enumerate(fits) if earns_refit(current, f)]
     jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
         (fits[i].effects, fits[i].values, None, opts.baseline_nfev) for i in todo
     ]
@@ -412,6 +418,11 @@ def refine(
         if f.bic < out[i].bic:
             out[i] = f
     return out
+
+
+def earns_refit(current: Fit, f: Fit) -> bool:
+    """Whether :func:`refine` continues the fit ``f``."""
+    return not f.failed and disc.tempered_evidence(current, f) > BIC_MARGIN
 
 
 def cv_gain_se(a: Fit, b: Fit) -> float:
@@ -780,6 +791,53 @@ def score_many(
         _STATE.clear()
 
 
+def _round_job(args: tuple[Job, Fit, float, int, int]) -> Candidate:
+    job, current, misfit_p, seed, refit_nfev = args
+    f = _fit_job(job)
+    if earns_refit(current, f):
+        again = _fit_job((f.effects, f.values, None, refit_nfev))
+        f = again if again.bic < f.bic else f
+    assert job[2] is not None
+    return _score_job((f, job[2], current, misfit_p, seed))
+
+
+def candidates_of(
+    net: Network,
+    sessions: list[Session],
+    jobs: list[Job],
+    current: Fit,
+    misfit_p: float,
+    seeds: list[int],
+    opts: Options,
+) -> list[Candidate]:
+    """One round's candidates: :func:`fit_many`, :func:`refine` and :func:`score_many`,
+    each candidate's three steps run one after the other in one process, the candidates
+    in parallel processes (longest first). A candidate's steps start, as in those three
+    parallel steps, from the warm starts the runners hold now, so the candidates are the
+    same to the last bit; but no process waits at the end of a step for the others (the
+    relaxing candidate's refit then ran alone on one core of two)."""
+    if len(jobs) <= 1:  # one fit: run here, its refit and score from the fit's warm starts
+        fits = refine(net, sessions, fit_many(net, sessions, jobs, opts.jobs), current, opts)
+        effects = [str(j[2]) for j in jobs]
+        return score_many(net, sessions, fits, effects, current, misfit_p, seeds, opts.jobs)
+    order = sorted(range(len(jobs)), key=lambda i: _longest_first(jobs[i]))
+    args = [(jobs[i], current, misfit_p, seeds[i], opts.baseline_nfev) for i in order]
+    _share(net, sessions)
+    try:
+        if opts.jobs <= 1:
+            done = [_round_job(a) for a in args]
+        else:
+            with ProcessPoolExecutor(opts.jobs, mp_context=mp.get_context('fork')) as pool:
+                done = list(pool.map(_round_job, args))
+    finally:
+        _restore_warm()
+        _STATE.clear()
+    out: list[Candidate] = [done[0]] * len(jobs)
+    for k, i in enumerate(order):
+        out[i] = done[k]
+    return out
+
+
 def analyse(net: Network, sessions: list[Session], opts: Options | None = None) -> Result:
     """Run the whole workflow on measured sessions (see the module docstring)."""
     opts = opts or Options()
@@ -806,9 +864,8 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
         jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
             ((*selected, e), current.values, e, opts.max_nfev) for e in todo
         ]
-        fits = refine(net, sessions, fit_many(net, sessions, jobs, opts.jobs), current, opts)
         seeds = [int(v) for v in rng.integers(0, 2**31, len(todo))]
-        cands = score_many(net, sessions, fits, todo, current, misfit_p, seeds, opts.jobs)
+        cands = candidates_of(net, sessions, jobs, current, misfit_p, seeds, opts)
         cands.sort(key=lambda c: -c.evidence)
         apply_gates(cands)
         rnd = Round(current, cands, None)
