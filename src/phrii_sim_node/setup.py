@@ -41,7 +41,9 @@ setup(
         Extension(
             f'{PACKAGE}.core._kernel',
             [f'{PACKAGE}/core/_kernel.c'],
-            extra_compile_args=['-O2', '-std=c99'],
+            # -O3 vectorises the LU's row updates: element-wise, so the same bits as -O2
+            # (ISO C mode keeps floating-point contraction off)
+            extra_compile_args=['-O3', '-std=c99'],
         )
     ],
     install_requires=['setuptools'],
