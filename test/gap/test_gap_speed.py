@@ -3,10 +3,18 @@ same bits, or the same solution)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from phrii_sim_node.cli import gap as cli
 from phrii_sim_node.gap import data, workflow
+from phrii_sim_node.io.config import load_network
 from scipy import stats
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / 'config' / 'maestro_index.yaml'
+BAG = REPO / 'bags' / 'gap' / 'stiffening_session'
 
 
 @pytest.mark.parametrize('n', [1, 2, 3, 4, 5, 7, 10, 11, 33, 120, 1001])
@@ -24,3 +32,39 @@ def test_noise_p_is_the_chi2_survival_function() -> None:
     for dof in (1, 2, 7, 150, 471, 1410):
         for chi2 in (0.0, 0.3, 1.0, 9.0, 150.0, 480.0, 2.0e3, 5.0e5):
             assert workflow.noise_p(chi2, dof + 6, 6) == stats.chi2.sf(chi2, dof)
+
+
+def _same_candidate(a: workflow.Candidate, b: workflow.Candidate) -> None:
+    assert a.effect == b.effect
+    assert np.array_equal(a.fit.x, b.fit.x)
+    assert np.array_equal(a.fit.z, b.fit.z)
+    assert np.array_equal(a.fit.cv_z, b.fit.cv_z)
+    assert a.evidence == b.evidence
+    assert a.stats == b.stats
+    assert a.inclusion == b.inclusion
+    assert a.profile == b.profile
+    assert a.open_profile == b.open_profile
+
+
+def test_round_in_one_job_per_candidate_is_the_three_steps() -> None:
+    """candidates_of (each candidate fitted, refined and scored in one job) gives the
+    candidates of fit_many, refine and score_many, bit for bit, in 1 and 2 processes (here
+    the profile's runs of the one refitted candidate are all beyond the warm-start radius
+    of that refit, so the warm starts it leaves behind do not enter)."""
+    net = load_network(CONFIG)
+    sessions = cli.load_sessions(net, [str(BAG)])
+    opts = workflow.Options(jobs=2, max_nfev=2, baseline_nfev=3)
+    current = workflow.fit_variant(net, sessions, (), {}, None, 2)
+    misfit_p = workflow.noise_p(current.chi2, current.n_res, current.k)
+    effects = ['tissue_strain_stiffening', 'series_compliance']
+    jobs: list[workflow.Job] = [((e,), current.values, e, opts.max_nfev) for e in effects]
+    seeds = [11, 12]
+    fits = workflow.fit_many(net, sessions, jobs, opts.jobs)
+    assert any(workflow.earns_refit(current, f) for f in fits)  # the refit is exercised
+    fits = workflow.refine(net, sessions, fits, current, opts)
+    steps = workflow.score_many(net, sessions, fits, effects, current, misfit_p, seeds, 2)
+    for n_jobs in (2, 1):
+        opts.jobs = n_jobs
+        one = workflow.candidates_of(net, sessions, jobs, current, misfit_p, seeds, opts)
+        for a, b in zip(steps, one, strict=True):
+            _same_candidate(a, b)

@@ -812,10 +812,12 @@ def candidates_of(
 ) -> list[Candidate]:
     """One round's candidates: :func:`fit_many`, :func:`refine` and :func:`score_many`,
     each candidate's three steps run one after the other in one process, the candidates
-    in parallel processes (longest first). A candidate's steps start, as in those three
-    parallel steps, from the warm starts the runners hold now, so the candidates are the
-    same to the last bit; but no process waits at the end of a step for the others (the
-    relaxing candidate's refit then ran alone on one core of two)."""
+    in parallel processes (longest first), so that no process waits at the end of a step
+    for the others (the relaxing candidate's refit ran alone on one core of two). Every
+    step starts from the warm starts the runners hold now, as each of those three steps
+    does, so the candidates are theirs to the last bit; except where exactly one fit earns
+    a refit: :func:`fit_many` runs a single job in this process, and :func:`score_many`
+    then started from the warm starts it left (a difference at the solver's tolerance)."""
     if len(jobs) <= 1:  # one fit: run here, its refit and score from the fit's warm starts
         fits = refine(net, sessions, fit_many(net, sessions, jobs, opts.jobs), current, opts)
         effects = [str(j[2]) for j in jobs]
