@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from phrii_sim_node.cli import gap as cli
-from phrii_sim_node.gap import data, workflow
+from phrii_sim_node.core.model import compile_model
+from phrii_sim_node.gap import data, fit, runner, workflow
 from phrii_sim_node.io.config import load_network
 from scipy import stats
 
@@ -48,9 +49,9 @@ def _same_candidate(a: workflow.Candidate, b: workflow.Candidate) -> None:
 
 def test_round_in_one_job_per_candidate_is_the_three_steps() -> None:
     """candidates_of (each candidate fitted, refined and scored in one job) gives the
-    candidates of fit_many, refine and score_many, bit for bit, in 1 and 2 processes (here
-    the profile's runs of the one refitted candidate are all beyond the warm-start radius
-    of that refit, so the warm starts it leaves behind do not enter)."""
+    candidates of fit_many, refine and score_many, bit for bit, in 1 and 2 processes (one
+    fit here earns a refit, run by fit_many in this process: the warm starts it leaves
+    behind change no score here)."""
     net = load_network(CONFIG)
     sessions = cli.load_sessions(net, [str(BAG)])
     opts = workflow.Options(jobs=2, max_nfev=2, baseline_nfev=3)
@@ -68,3 +69,36 @@ def test_round_in_one_job_per_candidate_is_the_three_steps() -> None:
         one = workflow.candidates_of(net, sessions, jobs, current, misfit_p, seeds, opts)
         for a, b in zip(steps, one, strict=True):
             _same_candidate(a, b)
+
+
+def _rates_loop(points: data.Points, f: np.ndarray) -> np.ndarray:
+    """The ramp rates as a loop over ramp points (the reference for fit._rates)."""
+    out = np.zeros_like(f)
+    idx = np.flatnonzero(np.array([k == 'ramp' for k in points.kind]))
+    for j, i in enumerate(idx):
+        lo = idx[j - 1] if j > 0 and idx[j - 1] == i - 1 else i
+        hi = idx[j + 1] if j + 1 < len(idx) and idx[j + 1] == i + 1 else i
+        if hi > lo and points.t[hi] - points.t[lo] < 0.5:
+            out[i] = (f[hi] - f[lo]) / (points.t[hi] - points.t[lo])
+    return out
+
+
+def test_ramp_rates_are_the_loops_bit_for_bit() -> None:
+    points = cli.load_sessions(load_network(CONFIG), [str(BAG)])[0].points
+    f = np.random.default_rng(5).standard_normal((points.n, 3))
+    want = _rates_loop(points, f)
+    assert np.count_nonzero(want) > 30  # ramps with neighbours on both sides and one
+    assert np.array_equal(fit._rates(points, f), want)
+
+
+def test_row_groups_given_or_found_give_the_same_track() -> None:
+    net = load_network(CONFIG)
+    s = cli.load_sessions(net, [str(BAG)])[0]
+    model = compile_model(net)
+    t, u, _ = s.runner._grids[False]
+    groups = runner.row_groups(model, u)
+    assert 1 < len(groups[0]) < len(u)  # pretension levels, several rows each
+    a = runner.track_sequence(model, t, u, None, s.points.sample_dt)
+    b = runner.track_sequence(model, t, u, None, s.points.sample_dt, groups=groups)
+    for x, y in ((a.q, b.q), (a.lam, b.lam), (a.out, b.out)):
+        assert np.array_equal(x, y)

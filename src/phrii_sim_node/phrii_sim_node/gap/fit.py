@@ -152,13 +152,13 @@ def _cal_design(f: FloatArray, fdot: FloatArray) -> FloatArray:
 def _rates(points: Points, f: FloatArray) -> FloatArray:
     """d f / dt [1/s] along ramps from neighbouring ramp points (zero at holds)."""
     out = np.zeros_like(f)
-    ramp = np.array([k == 'ramp' for k in points.kind])
-    idx = np.flatnonzero(ramp)
-    for j, i in enumerate(idx):
-        lo = idx[j - 1] if j > 0 and idx[j - 1] == i - 1 else i
-        hi = idx[j + 1] if j + 1 < len(idx) and idx[j + 1] == i + 1 else i
-        if hi > lo and points.t[hi] - points.t[lo] < 0.5:
-            out[i] = (f[hi] - f[lo]) / (points.t[hi] - points.t[lo])
+    idx = np.flatnonzero(np.array([k == 'ramp' for k in points.kind]))
+    # each ramp point's neighbours on either side when they are ramp points too
+    lo = np.where(np.r_[False, idx[1:] == idx[:-1] + 1], idx - 1, idx)
+    hi = np.where(np.r_[idx[:-1] + 1 == idx[1:], False], idx + 1, idx)
+    ok = (hi > lo) & (points.t[hi] - points.t[lo] < 0.5)
+    i, lo, hi = idx[ok], lo[ok], hi[ok]
+    out[i] = (f[hi] - f[lo]) / (points.t[hi] - points.t[lo])[:, None]
     return out
 
 

@@ -254,27 +254,43 @@ def compiled_sequence(model: Model) -> bool:
     return model.backend is Backend.COMPILED and model.dim == 2
 
 
-def _rows(
-    model: Model, times: FloatArray, inputs: FloatArray, slip_dt: float | None
-) -> tuple[FloatArray, FloatArray, NDArray[np.uint8], Any]:
-    """The kernel's input buffers and bone poses (one :func:`prepare` per group of rows
-    that differ only in torque: geometry, pretension, fastened straps), which steps may
-    need slip sub-steps, and the rows' torque inputs, times and groups, for a sequence."""
-    bad = ~np.isfinite(inputs).all(axis=1) | (inputs[:, model.pretension_index] < 0.0).any(axis=1)
-    if bad.any():
-        prepare(model, inputs[int(np.argmax(bad))])  # raises, naming the input
-        raise InputError('inputs not valid')  # pragma: no cover - prepare raised
+Groups = tuple[NDArray[np.int64], NDArray[np.int64]]
+
+
+def row_groups(model: Model, inputs: FloatArray) -> Groups:
+    """The groups of rows of ``inputs`` (n, n_inputs) that differ only in the torque-driven
+    inputs: the first row of each group and each row's group (the same for every model
+    of one network)."""
     key = inputs.copy()
     key[:, model.moment_input] = 0.0
     key[:, model.thickening_inputs] = 0.0
     _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return first, group.ravel()
+
+
+def _rows(
+    model: Model,
+    times: FloatArray,
+    inputs: FloatArray,
+    slip_dt: float | None,
+    groups: Groups | None = None,
+) -> tuple[FloatArray, FloatArray, NDArray[np.uint8], Any]:
+    """The kernel's input buffers and bone poses (one :func:`prepare` per group of rows
+    that differ only in torque: geometry, pretension, fastened straps;
+    :func:`row_groups`, unless given), which steps may need slip sub-steps, and the rows'
+    torque inputs, times and groups, for a sequence."""
+    bad = ~np.isfinite(inputs).all(axis=1) | (inputs[:, model.pretension_index] < 0.0).any(axis=1)
+    if bad.any():
+        prepare(model, inputs[int(np.argmax(bad))])  # raises, naming the input
+        raise InputError('inputs not valid')  # pragma: no cover - prepare raised
+    first, group = row_groups(model, inputs) if groups is None else groups
     inp, bone = kernel.sequence_rows(model, [prepare(model, inputs[i]) for i in first])
     n = len(times)
     sub = np.zeros(n, dtype=np.uint8)
     if slip_dt is not None:
         sub[1:] = np.diff(times) > 1.5 * slip_dt
     fac_sub = relax_factor(model, slip_dt) if slip_dt is not None else np.zeros(model.n_sites)
-    steps = kernel.sequence_steps(model, inputs, times, group.ravel(), slip_dt, fac_sub)
+    steps = kernel.sequence_steps(model, inputs, times, group, slip_dt, fac_sub)
     return inp, bone, sub, steps
 
 
@@ -285,18 +301,20 @@ def track_sequence(
     warm: Track | None = None,
     slip_dt: float | None = None,
     fallbacks: bool = True,
+    groups: Groups | None = None,
 ) -> Track:
     """:func:`solve_sequence` (the same steps, starts and fall-backs, so the same
     equilibria) with the rows that Newton solves from a start done in one call into C;
     slip sub-steps too, unless they cross a change of pretension or angle; the first row
-    and every fall-back run in Python. Needs :func:`compiled_sequence`."""
+    and every fall-back run in Python. Needs :func:`compiled_sequence`. ``groups``:
+    :func:`row_groups` of ``inputs``, when known."""
     times = np.asarray(times, dtype=float)
     inputs = np.ascontiguousarray(inputs, dtype=float)
     n = len(times)
     tr = Track(model, n)
     if n == 0:
         return tr
-    inp, bone, sub, steps = _rows(model, times, inputs, slip_dt)
+    inp, bone, sub, steps = _rows(model, times, inputs, slip_dt, groups)
     wq = None if warm is None else (warm.q, warm.lam)
 
     def warm_eq(i: int) -> Equilibrium | None:
@@ -339,6 +357,7 @@ class Runner:
         self._warm: dict[
             tuple[tuple[str, ...], bool], tuple[list[Equilibrium] | Track, FloatArray, FloatArray]
         ] = {}
+        self._groups: dict[tuple[bool, bytes, bytes], Groups] = {}
 
     def warm_starts(self) -> dict[Any, Any]:
         """The warm starts kept so far (a copy, for :meth:`restore`)."""
@@ -370,6 +389,11 @@ class Runner:
                 warm = eqs_w
         done: list[Equilibrium] | Track
         if compiled_sequence(model):
+            # the grouping of a grid's rows depends on the model only through the columns
+            # of the torque-driven inputs: found once (np.unique over 8757 rows each run)
+            gkey = (dense, model.moment_input.tobytes(), model.thickening_inputs.tobytes())
+            if gkey not in self._groups:
+                self._groups[gkey] = row_groups(model, u)
             done = track_sequence(
                 model,
                 t,
@@ -377,6 +401,7 @@ class Runner:
                 warm if isinstance(warm, Track) else None,
                 self.points.sample_dt,
                 fallbacks,
+                self._groups[gkey],
             )
             out = done.channels()[mask]
         else:
