@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
+from scipy.special import chdtrc
 
 from ..core.anatomy import Anatomy, personalise, perturbed
 from ..core.network import Network
@@ -219,7 +219,7 @@ def by_condition(z: FloatArray, sessions: list[Session]) -> list[dict[str, Any]]
                         'n': n,
                         'rms': math.sqrt(chi2 / n),
                         'mean': float(e.mean()),
-                        'p': float(stats.chi2.sf(chi2, n)),
+                        'p': float(chdtrc(n, chi2)),
                     }
                 )
             out.append({'condition': cond, 'channel': ch, 'bins': rows})
@@ -337,6 +337,9 @@ def fit_variant(
     return min(fits, key=lambda f: (f.failed, f.chi2))
 
 
+Job = tuple[tuple[str, ...], dict[str, float], str | None, int]
+
+
 @dataclass
 class _Shared:
     """What the jobs of one parallel step share: the network, the sessions and the warm
@@ -357,7 +360,7 @@ class _Shared:
         for s, w in zip(self.sessions, self.warm, strict=True):
             s.runner.restore(w)
 
-    def fit_job(self, args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
+    def fit_job(self, args: Job) -> Fit:
         effects, base, new, nfev = args
         self.restore()
         return fit_variant(self.net, self.sessions, effects, base, new, nfev)
@@ -369,6 +372,16 @@ class _Shared:
         return judge(
             self.net, self.sessions, current, f, effect, misfit_p, np.random.default_rng(seed)
         )
+
+    def round_job(self, args: tuple[Job, Fit, float, int, int]) -> Candidate:
+        """One candidate of a round: its fit, its refit if it earns one, its score."""
+        job, current, misfit_p, seed, refit_nfev = args
+        f = self.fit_job(job)
+        if earns_refit(current, f):
+            again = self.fit_job((f.effects, f.values, None, refit_nfev))
+            f = again if again.bic < f.bic else f
+        assert job[2] is not None
+        return self.score_job((f, job[2], current, misfit_p, seed))
 
     def pool(self, n_jobs: int) -> ProcessPoolExecutor:
         """Forked workers that hold this step's state: forking passes it without pickling
@@ -386,12 +399,21 @@ def _adopt(shared: _Shared) -> None:
     _ADOPTED[:] = [shared]
 
 
-def _fit_job(args: tuple[tuple[str, ...], dict[str, float], str | None, int]) -> Fit:
+def _fit_job(args: Job) -> Fit:
     return _ADOPTED[0].fit_job(args)
 
 
 def _score_job(args: tuple[Fit, str, Fit, float, int]) -> Candidate:
     return _ADOPTED[0].score_job(args)
+
+
+def _longest_first(job: Job) -> tuple[bool, bool]:
+    """Sort key that starts the longest jobs first, so that the others fill the other
+    processes meanwhile: a relaxing model is solved at 5x the instants (8757 against 1813
+    on a 136 s session), an effect of :data:`catalogue.EVERY_START` is fitted from each
+    of its starts."""
+    effects, _, new, _ = job
+    return 'viscoelastic_relaxation' not in effects, new not in catalogue.EVERY_START
 
 
 def fit_many(
@@ -403,9 +425,7 @@ def fit_many(
     """Fits in parallel processes (fork: the runners' warm starts come along)."""
     if len(jobs) <= 1:
         return [fit_variant(net, sessions, *j) for j in jobs]
-    # a relaxing model is solved at 5x the instants (8757 against 1813 on a 136 s session):
-    # those fits start first, so that the others fill the other process meanwhile
-    order = sorted(range(len(jobs)), key=lambda i: 'viscoelastic_relaxation' not in jobs[i][0])
+    order = sorted(range(len(jobs)), key=lambda i: _longest_first(jobs[i]))
     shared = _Shared.of(net, sessions)
     try:
         if n_jobs <= 1:
@@ -434,11 +454,7 @@ def refine(
     only the chosen fit; continuing only the rivals within half of the best's drop, 10%.)"""
     # tempered: under model-form error every candidate lowers the bare BIC (by thousands on
     # a mismatched subject), and refining them all cost 166 s of a 136 s session's run
-    todo = [
-        i
-        for i, f in enumerate(fits)
-        if not f.failed and disc.tempered_evidence(current, f) > BIC_MARGIN
-    ]
+    todo = [i for i, f in enumerate(fits) if earns_refit(current, f)]
     jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
         (fits[i].effects, fits[i].values, None, opts.baseline_nfev) for i in todo
     ]
@@ -447,6 +463,11 @@ def refine(
         if f.bic < out[i].bic:
             out[i] = f
     return out
+
+
+def earns_refit(current: Fit, f: Fit) -> bool:
+    """Whether :func:`refine` continues the fit ``f``."""
+    return not f.failed and disc.tempered_evidence(current, f) > BIC_MARGIN
 
 
 def cv_gain_se(a: Fit, b: Fit) -> float:
@@ -748,7 +769,7 @@ def rival_explanations(cands: list[Candidate]) -> list[str]:
 
 def noise_p(chi2: float, n_res: float, k: float) -> float:
     """Probability of a chi-square this large under the noise alone."""
-    return float(stats.chi2.sf(chi2, max(n_res - k, 1)))
+    return float(chdtrc(max(n_res - k, 1), chi2))  # scipy.stats.chi2.sf's own function
 
 
 def still_misfits(c: Candidate) -> bool:
@@ -806,6 +827,48 @@ def score_many(
         shared.restore()
 
 
+def _round_job(args: tuple[Job, Fit, float, int, int]) -> Candidate:
+    return _ADOPTED[0].round_job(args)
+
+
+def candidates_of(
+    net: Network,
+    sessions: list[Session],
+    jobs: list[Job],
+    current: Fit,
+    misfit_p: float,
+    seeds: list[int],
+    opts: Options,
+) -> list[Candidate]:
+    """One round's candidates: :func:`fit_many`, :func:`refine` and :func:`score_many`,
+    each candidate's three steps run one after the other in one process, the candidates
+    in parallel processes (longest first), so that no process waits at the end of a step
+    for the others (the relaxing candidate's refit ran alone on one core of two). Every
+    step starts from the warm starts the runners hold now, as each of those three steps
+    does, so the candidates are theirs to the last bit; except where exactly one fit earns
+    a refit: :func:`fit_many` runs a single job in this process, and :func:`score_many`
+    then started from the warm starts it left (a difference at the solver's tolerance)."""
+    if len(jobs) <= 1:  # one fit: run here, its refit and score from the fit's warm starts
+        fits = refine(net, sessions, fit_many(net, sessions, jobs, opts.jobs), current, opts)
+        effects = [str(j[2]) for j in jobs]
+        return score_many(net, sessions, fits, effects, current, misfit_p, seeds, opts.jobs)
+    order = sorted(range(len(jobs)), key=lambda i: _longest_first(jobs[i]))
+    args = [(jobs[i], current, misfit_p, seeds[i], opts.baseline_nfev) for i in order]
+    shared = _Shared.of(net, sessions)
+    try:
+        if opts.jobs <= 1:
+            done = [shared.round_job(a) for a in args]
+        else:
+            with shared.pool(opts.jobs) as pool:
+                done = list(pool.map(_round_job, args))
+    finally:
+        shared.restore()
+    out: list[Candidate] = [done[0]] * len(jobs)
+    for k, i in enumerate(order):
+        out[i] = done[k]
+    return out
+
+
 def analyse(net: Network, sessions: list[Session], opts: Options | None = None) -> Result:
     """Run the whole workflow on measured sessions (see the module docstring)."""
     opts = opts or Options()
@@ -832,9 +895,8 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
         jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
             ((*selected, e), current.values, e, opts.max_nfev) for e in todo
         ]
-        fits = refine(net, sessions, fit_many(net, sessions, jobs, opts.jobs), current, opts)
         seeds = [int(v) for v in rng.integers(0, 2**31, len(todo))]
-        cands = score_many(net, sessions, fits, todo, current, misfit_p, seeds, opts.jobs)
+        cands = candidates_of(net, sessions, jobs, current, misfit_p, seeds, opts)
         cands.sort(key=lambda c: -c.evidence)
         apply_gates(cands)
         rnd = Round(current, cands, None)
