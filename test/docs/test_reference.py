@@ -246,3 +246,11 @@ def test_a_drifted_display_is_named(nodes: Any, published: dict[str, Any]) -> No
     assert any("has no field 'peak_std'" in p for p in bad), bad
     bad = foxglove_problems(fox.replace('rotation[0].z', 'rotation[0]'), published)
     assert any('not a number' in p for p in bad), bad
+
+
+def test_readme_topic_table_is_what_sim_node_publishes_and_takes(nodes: Any) -> None:
+    sim = next(n for n in nodes if n.name == 'sim_node')
+    declared = {(t.direction, t.name, t.type) for t in sim.topics if not t.condition}
+    text = (REPO / 'README.md').read_text()
+    rows = re.findall(r'^\| (in|out) \| `(/[\w/]+)` \| `([\w/]+)` \|', text, flags=re.M)
+    assert set(rows) == declared, 'README.md topic table differs from sim_node'
