@@ -3,7 +3,7 @@
     phrii-design MAP.yaml -o DESIGN.yaml [-c config/design_default.yaml] [--plots DIR]
                  [--force N] [--moment NM] [--weight W] [--samples N] [--seed S]
 
-Reads a dorsum stiffness map (issue 4 format), sweeps bias force x profile gradient x
+Reads a dorsum stiffness map (phrii-indentation's format), sweeps bias force x profile gradient x
 moment (x force) on the model core's interface network (batched), picks the design on
 the pressure / displacement Pareto front by the weight, sizes the padding per point by
 Eq. (6), checks the design with the general solver, samples the map's uncertainty, and

@@ -107,7 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if nxt.protocol is not None:
             files.update(write_protocol(nxt.protocol, 'next_experiment'))
             # then the sessions are analysed together (on other hands with the anatomy,
-            # one or two such sessions named the truth on 4 of 5: docs/gap.md, session 10)
+            # one or two such sessions named the truth on 4 of 5: docs/gap.md)
             again = ' '.join(f'--measured {m}' for m in (*args.measured, 'NEW_SESSION'))
             anat_arg = f' --anatomy {args.anatomy}' if args.anatomy else ''
             model_arg = f' --model {args.model}' if args.model else ''

@@ -1241,7 +1241,7 @@ done:
     return ret;
 }
 
-/* ---- design batch (issue 14) ---- */
+/* ---- design batch ---- */
 /* The batched design solver's rigid-plate Newton (design/batched.py, _residual,
  * _jacobian, _gate_step and _solve_chunk), one configuration ("member") at a time: the
  * same residual (net force and moment on the plate about its centroid), the same
@@ -1769,7 +1769,7 @@ done:
     return ret;
 }
 
-/* ---- uncertainty (issue 16) ---- */
+/* ---- uncertainty ---- */
 
 /* The site outputs of one evaluation's per-site fields, as Propagator._site_rows:
  * normal force, compression, friction margin mu fn - |f_trial| (0 where mu is infinite),

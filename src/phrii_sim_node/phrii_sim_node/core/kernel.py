@@ -487,7 +487,7 @@ def forces(
     return _forces(out, N, U, kd, v is not None)
 
 
-# ---- design batch (issue 14) ----
+# ---- design batch ----
 #: sites per plate the C batch takes (its per-site scratch is on the stack; as _kernel.c)
 PLATE_MAX_SITES = 4096
 
@@ -536,7 +536,7 @@ def plate_batch(
     return st[0], st[1]
 
 
-# ---- uncertainty (issue 16)
+# ---- uncertainty
 
 
 @dataclass(frozen=True)

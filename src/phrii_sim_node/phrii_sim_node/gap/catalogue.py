@@ -134,7 +134,7 @@ MAGNITUDE: dict[str, Magnitude] = {
 #: The weakest magnitudes another hand's own model-form error mimics: at these levels
 #: ``plan --subjects 5 --anatomy-sd 0.0005 0.01`` on 'short' found the effect detectable on
 #: at most 1 of 5 other hands (on 4 or 5 of 5 at the next level of its grid; docs/gap.md,
-#: session 11). A fit this weak is not named: on 30 nulls of other hands, with their
+#: measured performance). A fit this weak is not named: on 30 nulls of other hands, with their
 #: anatomy, series compliance was named at 35 and 42 kN/m and slip at mu 0.83, where no
 #: right name had been weaker than 26 kN/m or mu 0.42. No level for relaxation (detectable
 #: on 4 of 5 at the weakest tried, ratio 0.45) or stiffening (on at most 1 of 5 at every

@@ -1,5 +1,5 @@
 """The null that includes model-form error, and the scores that stay honest when every
-model is wrong (issue 13).
+model is wrong.
 
 - **Discrepancy term.** Per channel, a smooth low-order function of moment ``m`` and
   pretension ``P`` (:data:`TERMS`: ``m``, ``m |m|``, ``m P``, ``|m|`` and ``P``, moment

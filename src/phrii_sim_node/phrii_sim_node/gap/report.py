@@ -463,7 +463,7 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
     else:
         lines += ['**The model fits: no missing effect.**', '']
     if not rep.get('anatomy') and rep['outcome'] != 'fits':
-        # another hand's misfit is mostly its geometry (docs/gap.md, session 8 and 9)
+        # another hand's misfit is mostly its geometry (docs/gap.md)
         lines += [
             "This analysis used the network's own hand. On other hands (SYNTHETIC suites, "
             "docs/gap.md) that hand's geometry made most of the misfit, and strap elasticity "

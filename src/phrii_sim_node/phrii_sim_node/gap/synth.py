@@ -66,7 +66,7 @@ def protocol_named(spec: str) -> ses.Protocol:
             pretensions=(0.5, 2.0, 8.0), torques=(0.25, 0.5), hold=0.8, ramp=1.0
         )
     if spec == 'full':
-        # the 136 s session of issue 13: four pretension blocks of steps both ways, a ramp
+        # the 136 s session: four pretension blocks of steps both ways, a ramp
         return ses.maestro_protocol(pretensions=(2.0, 4.0, 6.0, 8.0), hold=2.0, ramp=4.0)
     if spec == 'tiny':
         return ses.maestro_protocol(pretensions=(5.0,), torques=(0.25, 0.5), hold=0.8, ramp=1.0)

@@ -1,4 +1,4 @@
-"""Many runs of the same engine as one study (issue 17): a study file listing units (a gap
+"""Many runs of the same engine as one study: a study file listing units (a gap
 run on one session, a design on one map, a power plan, a strap-study cell, a synthetic
 null-suite session), run as Dask tasks with one result file per unit, and summarised.
 
