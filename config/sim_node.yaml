@@ -19,6 +19,8 @@ sim_node:
     diagnostics_period: 1.0       # [s]
     pressure_color_max: 150000.0  # [Pa] pressure drawn red
     marker_period: 0.033          # [s] shortest interval between marker arrays (0: every estimate)
+    pressure_map_period: 0.0      # [s] of input stamps between pressure maps (0: every estimate)
+    pose_period: 0.0              # [s] of input stamps between attachment poses and TF (0: every estimate)
     input_depth: 10               # queue depth of the input subscriptions
     ack_inputs: false             # answer tensions and /clock on /phrii/input_ack, clock_ack (lockstep)
     uncertainty: priors,effects,map,inputs  # sources of the estimates' standard deviations ('' off)

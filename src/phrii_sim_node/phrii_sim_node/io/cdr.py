@@ -216,3 +216,38 @@ def group_of(msg: Any, index: int, msgtype: str, fielddefs: Any) -> Group:
 
     walk(msg, msgtype, '')
     return Group(np.asarray([index], dtype=np.intp), text, num)
+
+
+class Template:
+    """A serialized message whose numbers are rewritten in place: for publishing one
+    layout (the same strings and sequence lengths) at a high rate without building a
+    message object per publish. ``view(path, n)`` is a writable numpy view of ``n``
+    numbers stored contiguously from the leaf ``path`` on (e.g. ``translation[0].x``
+    with ``n = 3 * len(translation)``); :meth:`data` is the message to publish."""
+
+    def __init__(self, data: bytes, msgtype: str, fielddefs: Any) -> None:
+        lay = _layout(data, msgtype, fielddefs)
+        self.buf = bytearray(data)
+        self._leaves = {path: (dt, off, count) for path, dt, off, count in lay.leaves}
+        self._order = sorted((off, path, dt, count) for path, dt, off, count in lay.leaves)
+
+    def view(self, path: str, n: int | None = None) -> NDArray[Any]:
+        """Writable view of the numbers at ``path`` (a scalar: shape (1,); a sequence of
+        numbers: its count) or, with ``n``, of ``n`` numbers of one type stored back to
+        back from ``path`` on (checked: no other field lies between them)."""
+        dt, off, count = self._leaves[path]
+        size = np.dtype(dt).itemsize
+        k = (1 if count is None else count) if n is None else n
+        if n is not None:
+            end = off + k * size
+            inside = [(o, p, d) for o, p, d, _ in self._order if off <= o < end]
+            if any(d != dt for _, _, d in inside) or sum(
+                (1 if c is None else c) for o, _, _, c in self._order if off <= o < end
+            ) != k:
+                msg = f'{path}: {n} numbers of {dt} are not stored back to back'
+                raise Unsupported(msg)
+        return np.frombuffer(self.buf, dtype=dt, count=k, offset=off)
+
+    def data(self) -> bytes:
+        """The message as it is now (a copy: the template can be written again at once)."""
+        return bytes(self.buf)

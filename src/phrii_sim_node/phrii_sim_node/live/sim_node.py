@@ -11,11 +11,12 @@ module only converts messages.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header
@@ -49,6 +50,8 @@ from ..core.errors import ConfigError, InputError, SolverError
 from ..core.estimator import Mode
 from ..core.model import compile_model
 from ..core.uncertainty import Propagator, Settings, Uncertainty, build_sources
+from ..io.bags import typestore
+from ..io.cdr import Template
 from ..io.config import default_model_config, load_network
 from ..io.errors import one_line
 from ..io.stiffness_map import read_map_mean, read_map_spread
@@ -106,6 +109,17 @@ PARAMS: dict[str, tuple[Any, str, tuple[Any, Any] | None]] = {
         'shortest interval between pressure-marker arrays [s] (RViz/Foxglove; 0: every estimate)',
         (0.0, 10.0),
     ),
+    'pressure_map_period': (
+        0.0,
+        'shortest interval of input stamps between pressure maps [s] (0: every estimate)',
+        (0.0, 10.0),
+    ),
+    'pose_period': (
+        0.0,
+        'shortest interval of input stamps between attachment poses and their TF [s] '
+        '(0: every estimate)',
+        (0.0, 10.0),
+    ),
     'input_depth': (10, 'queue depth of the input subscriptions (sensor-data QoS)', (1, 1000)),
     'uncertainty': (
         'priors,effects,map,inputs',
@@ -135,9 +149,38 @@ RUNTIME = (
     'max_stamp_lead',
     'pressure_color_max',
     'marker_period',
+    'pressure_map_period',
+    'pose_period',
 )
 #: of those, the ones the live logic's config holds
 _LIVE_FIELDS = RUNTIME[:6]
+
+
+_DISP_TYPE = 'phrii_msgs/msg/RelativeDisplacement'
+_PRESS_TYPE = 'phrii_msgs/msg/PressureMap'
+
+
+@dataclass
+class _Out:
+    """A serialized output message and writable views of its numbers."""
+
+    template: Template
+    sec: np.ndarray  # (1,) header.stamp.sec
+    nanosec: np.ndarray  # (1,) header.stamp.nanosec
+    views: dict[str, np.ndarray]
+
+
+def _vectors(t: Template, name: str, n: int) -> np.ndarray:
+    """(n, 3) view of a sequence of Vector3 or Point in ``t``."""
+    if n == 0:
+        return np.zeros((0, 3))
+    return t.view(f'{name}[0].x', 3 * n).reshape(n, 3)
+
+
+def _due(last: float, t: float, period: float) -> bool:
+    """An output thinned to ``period`` [s] of input stamps is due at stamp ``t`` (also
+    when the stamps went back: a rolled-back step)."""
+    return period <= 0.0 or not 0.0 <= t - last < period
 
 
 def _quat_from_rotvec(r: np.ndarray) -> tuple[float, float, float, float]:
@@ -191,7 +234,10 @@ class SimNode(Node):
         self._last_marker = -math.inf
         self._last_warning = -math.inf
         self._reference_frames = [self.model.bone_names[b] for b in self.model.attachment_bone]
-        self._valid_disp, self._valid_press = self._templates()
+        self.press_period = float(p['pressure_map_period'])
+        self.pose_period = float(p['pose_period'])
+        self._last_press = self._last_pose = -math.inf
+        self._templates()
         self._last_valid_stamp: float | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
@@ -296,6 +342,10 @@ class SimNode(Node):
                 self.color_max = float(prm.value)
             elif prm.name == 'marker_period':
                 self.marker_period = float(prm.value)
+            elif prm.name == 'pressure_map_period':
+                self.press_period = float(prm.value)
+            elif prm.name == 'pose_period':
+                self.pose_period = float(prm.value)
         return SetParametersResult(successful=True)
 
     def _now(self) -> float | None:
@@ -380,30 +430,70 @@ class SimNode(Node):
 
     # ------------------------------------------------------------ outputs
 
-    def _templates(self) -> tuple[RelativeDisplacement, PressureMap]:
-        """The valid outputs' messages, built once with the fields that never change:
-        each estimate only writes its numbers into them before publishing (publishing
-        serialises the message, so it can be written again at once). About a fifth of the
-        per-input message cost of building them anew."""
+    def _templates(self) -> None:
+        """The valid outputs as serialized messages, built once with the fields that never
+        change (names, frames, sequence lengths); each estimate only writes its numbers
+        into them, through numpy views, and publishes the bytes (rclpy publishes a
+        ``bytes`` as serialized CDR). Two of each: with the standard deviations, and
+        with them empty (uncertainty off, or not propagated for this estimate)."""
         m = self.model
-        disp = RelativeDisplacement()
-        disp.header.frame_id = self.frame
-        disp.valid = True
-        disp.strap_name = list(m.strap_names)
-        disp.link = list(m.attachment_names)
-        disp.reference_frame = self._reference_frames
-        disp.translation = [Vector3() for _ in m.attachment_names]
-        disp.rotation = [Vector3() for _ in m.attachment_names]
-        press = PressureMap()
-        press.header = disp.header
-        press.valid = True
-        press.name = list(m.site_names)
-        press.position = [Point() for _ in m.site_names]
-        if self.propagator is not None:
-            disp.uncertainty_sources = press.uncertainty_sources = [
-                s.name for s in self.propagator.sources.sources
-            ]
-        return disp, press
+        a, u = len(m.attachment_names), m.n_sites
+        defs = typestore().fielddefs
+        sources = [] if self.propagator is None else list(self.propagator.sources.names)
+
+        def disp_template(std: bool) -> _Out:
+            msg = RelativeDisplacement()
+            msg.header.frame_id = self.frame
+            msg.valid = True
+            msg.strap_name = list(m.strap_names)
+            msg.strap_tension = [0.0] * len(m.strap_names)
+            msg.link = list(m.attachment_names)
+            msg.reference_frame = self._reference_frames
+            msg.translation = [Vector3() for _ in range(a)]
+            msg.rotation = [Vector3() for _ in range(a)]
+            msg.uncertainty_sources = sources
+            if std:
+                msg.translation_std = [Vector3() for _ in range(a)]
+                msg.rotation_std = [Vector3() for _ in range(a)]
+            t = Template(serialize_message(msg), _DISP_TYPE, defs)
+            views = {
+                'translation': _vectors(t, 'translation', a),
+                'rotation': _vectors(t, 'rotation', a),
+                'input_torque': t.view('input_torque'),
+                'strap_tension': t.view('strap_tension'),
+                'uncertainty_trusted': t.view('uncertainty_trusted'),
+            }
+            if std:
+                views['translation_std'] = _vectors(t, 'translation_std', a)
+                views['rotation_std'] = _vectors(t, 'rotation_std', a)
+            return _Out(t, t.view('header.stamp.sec'), t.view('header.stamp.nanosec'), views)
+
+        def press_template(std: bool) -> _Out:
+            msg = PressureMap()
+            msg.header.frame_id = self.frame
+            msg.valid = True
+            msg.name = list(m.site_names)
+            msg.position = [Point() for _ in range(u)]
+            msg.pressure = msg.normal_force = msg.tangential_force = [0.0] * u
+            msg.state = bytes(u)
+            msg.uncertainty_sources = sources
+            if std:
+                msg.pressure_std = msg.normal_force_std = [0.0] * u
+                msg.first_order = bytes(u)
+            t = Template(serialize_message(msg), _PRESS_TYPE, defs)
+            keys = ['pressure', 'normal_force', 'tangential_force', 'state', 'peak_pressure']
+            keys += ['uncertainty_trusted']
+            if std:
+                keys += ['pressure_std', 'normal_force_std', 'peak_pressure_std', 'first_order']
+                keys += ['peak_ambiguous']
+            views = {k: t.view(k) for k in keys}
+            views['position'] = _vectors(t, 'position', u)
+            return _Out(t, t.view('header.stamp.sec'), t.view('header.stamp.nanosec'), views)
+
+        self._disp_out = disp_template(False)
+        self._press_out = press_template(False)
+        self._disp_out_std = disp_template(True) if self.propagator is not None else None
+        self._press_out_std = press_template(True) if self.propagator is not None else None
 
     def _publish(self, r: Result, stamp: Any) -> None:
         if r.estimate is not None:
@@ -429,45 +519,54 @@ class SimNode(Node):
         # the displacement goes out first: it is what the controller side waits for
         e = r.estimate
         assert e is not None
-        disp, press = self._valid_disp, self._valid_press
-        disp.header.stamp = stamp  # exactly the input's stamp
-        disp.input_torque = float(r.torque)
-        disp.strap_tension = [float(x) for x in r.tension]
-        for v, (x, y, z) in zip(disp.translation, e.translation.tolist(), strict=True):
-            v.x, v.y, v.z = x, y, z
-        for v, (x, y, z) in zip(disp.rotation, e.rotation.tolist(), strict=True):
-            v.x, v.y, v.z = x, y, z
         unc = self._uncertainty(r)
-        if unc is not None:
-            disp.translation_std = [
-                Vector3(x=x, y=y, z=z) for x, y, z in unc.translation_std.tolist()
-            ]
-            disp.rotation_std = [Vector3(x=x, y=y, z=z) for x, y, z in unc.rotation_std.tolist()]
-            disp.uncertainty_trusted = unc.trusted
-        self.pub_disp.publish(disp)
-        # the other outputs are built only while someone subscribes (a recorder, RViz):
-        # at 1 kHz that is a fifth of the node's work
-        if self.pub_press.get_subscription_count():
-            for pt, (x, y, z) in zip(press.position, e.site_position.tolist(), strict=True):
-                pt.x, pt.y, pt.z = x, y, z
-            press.pressure = e.pressure.tolist()
-            press.normal_force = e.normal_force.tolist()
-            press.tangential_force = e.tangential_force.tolist()
-            press.state = bytes(int(s) for s in e.state)
-            press.peak_pressure = float(e.peak_pressure)
-            if unc is not None:
-                press.pressure_std = unc.pressure_std.tolist()
-                press.normal_force_std = unc.normal_force_std.tolist()
-                press.peak_pressure_std = float(unc.peak_pressure_std)
-                press.first_order = bytes(int(s) for s in unc.site_first_order)
-                press.peak_ambiguous = bool(unc.peak_ambiguous)
-                press.uncertainty_trusted = unc.trusted
-            self.pub_press.publish(press)
-        if self.tf is None and not self.pub_pose.get_subscription_count():
-            self._publish_markers(disp.header, e, unc)
-            return
+        out = self._disp_out if unc is None or self._disp_out_std is None else self._disp_out_std
+        v = out.views
+        out.sec[0], out.nanosec[0] = stamp.sec, stamp.nanosec  # exactly the input's stamp
+        v['translation'][:] = e.translation
+        v['rotation'][:] = e.rotation
+        v['input_torque'][0] = r.torque
+        v['strap_tension'][:] = r.tension
+        if unc is not None and 'translation_std' in v:
+            v['translation_std'][:] = unc.translation_std
+            v['rotation_std'][:] = unc.rotation_std
+            v['uncertainty_trusted'][0] = unc.trusted
+        self.pub_disp.publish(out.template.data())
+        # the other outputs are built only while someone subscribes (a recorder, RViz),
+        # and at most once per their period of input stamps
+        t = r.stamp
+        if _due(self._last_press, t, self.press_period) and self.pub_press.get_subscription_count():
+            self._last_press = t
+            self._publish_pressure(e, unc, stamp)
+        if _due(self._last_pose, t, self.pose_period) and (
+            self.tf is not None or self.pub_pose.get_subscription_count()
+        ):
+            self._last_pose = t
+            self._publish_pose(e, stamp)
+        self._publish_markers(stamp, e, unc)
+
+    def _publish_pressure(self, e: Any, unc: Uncertainty | None, stamp: Any) -> None:
+        out = self._press_out if unc is None or self._press_out_std is None else self._press_out_std
+        v = out.views
+        out.sec[0], out.nanosec[0] = stamp.sec, stamp.nanosec
+        v['position'][:] = e.site_position
+        v['pressure'][:] = e.pressure
+        v['normal_force'][:] = e.normal_force
+        v['tangential_force'][:] = e.tangential_force
+        v['state'][:] = e.state
+        v['peak_pressure'][0] = e.peak_pressure
+        if unc is not None and 'pressure_std' in v:
+            v['pressure_std'][:] = unc.pressure_std
+            v['normal_force_std'][:] = unc.normal_force_std
+            v['peak_pressure_std'][0] = unc.peak_pressure_std
+            v['first_order'][:] = unc.site_first_order
+            v['peak_ambiguous'][0] = unc.peak_ambiguous
+            v['uncertainty_trusted'][0] = unc.trusted
+        self.pub_press.publish(out.template.data())
+
+    def _publish_pose(self, e: Any, stamp: Any) -> None:
         pose = PoseStamped()
-        pose.header.stamp = stamp  # its own header: disp's is kept for the next input
+        pose.header.stamp = stamp
         pose.header.frame_id = self._reference_frames[self.att]
         t = e.translation[self.att]
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in t)
@@ -488,7 +587,6 @@ class SimNode(Node):
             ) = (float(v) for v in t)
             tfm.transform.rotation = pose.pose.orientation
             self.tf.sendTransform(tfm)
-        self._publish_markers(disp.header, e, unc)
 
     def _uncertainty(self, r: Result) -> Uncertainty | None:
         """First-order standard deviations of the estimate just made (None: off, or the
@@ -506,11 +604,12 @@ class SimNode(Node):
             self._warn_throttled(f'uncertainty not propagated: {err}')
             return None
 
-    def _publish_markers(self, header: Any, e: Any, unc: Uncertainty | None = None) -> None:
+    def _publish_markers(self, stamp: Any, e: Any, unc: Uncertainty | None = None) -> None:
         # markers are for people: at controller rates they are thinned to marker_period
         now = time.monotonic()
         if now - self._last_marker >= self.marker_period and self.pub_mark.get_subscription_count():
             self._last_marker = now
+            header = Header(stamp=stamp, frame_id=self.frame)
             arr = self._markers(header, e.site_position, e.pressure)
             if unc is not None:  # the band: a translucent cylinder to mean + 2 sd
                 band = self._markers(
@@ -648,6 +747,10 @@ def main(args: list[str] | None = None) -> int:
         # stopped while starting (the node is on the graph before its publishers exist)
         rclpy.try_shutdown()
         return 0
+    # what was built so far (the model, rclpy, numpy, the message templates) lives as
+    # long as the node: out of the collector's reach, so a collection at 1 kHz only
+    # walks what the inputs allocate (a full one otherwise walks every object built)
+    gc.freeze()
     spin(node)
     return 0
 
