@@ -71,3 +71,13 @@ for pkg in phrii_sim_node phrii_indentation; do
     echo "$h" > "$STAMPS/$pkg"
   fi
 done
+
+# Bytecode for every installed module. The environment may set PYTHONDONTWRITEBYTECODE, and
+# uv installs without .pyc files: then every process compiles its imports from source
+# (importing the gap tools and rclpy: 2.8-3.0 s without, 0.8-1.2 s with).
+h=$(cat "$STAMPS"/requirements "$STAMPS"/phrii_msgs "$STAMPS"/phrii_sim_node "$STAMPS"/phrii_indentation | sha256sum | cut -d' ' -f1)
+if stale bytecode "$h"; then
+  say 'compiling bytecode'
+  "$VENV/bin/python" -m compileall -q -j 0 "$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" >/dev/null 2>&1 || true
+  echo "$h" > "$STAMPS/bytecode"
+fi
