@@ -102,3 +102,23 @@ def test_row_groups_given_or_found_give_the_same_track() -> None:
     b = runner.track_sequence(model, t, u, None, s.points.sample_dt, groups=groups)
     for x, y in ((a.q, b.q), (a.lam, b.lam), (a.out, b.out)):
         assert np.array_equal(x, y)
+
+
+def test_same_parameters_on_another_geometry_are_run_again() -> None:
+    """The runner returns its last outputs for the same parameters only on the same
+    network: an anatomy draw (its nodes moved) with the analysed fit's x is solved."""
+    from phrii_sim_node.core.anatomy import Anatomy, centres, personalise
+
+    net = load_network(CONFIG)
+    sessions = cli.load_sessions(net, [str(BAG)])
+    r = sessions[0].runner
+    x = np.zeros(1)
+    a = r.run(compile_model(net), x)
+    assert np.array_equal(r.run(compile_model(net), x), a)  # the shortcut, same network
+    moved = personalise(
+        net, Anatomy(1.0, {'metacarpal_plate': centres(net)['metacarpal_plate'] + 0.003})
+    )
+    b = r.run(compile_model(moved), x)
+    fresh = cli.load_sessions(moved, [str(BAG)])[0].runner.run(compile_model(moved), x)
+    assert np.max(np.abs(b - a)) > 1e-4  # 3 mm moves the plate's outputs
+    np.testing.assert_allclose(b, fresh, rtol=0, atol=1e-9)

@@ -354,8 +354,11 @@ class Runner:
             t, mask = model_times(points, relaxation=dense)
             _, u = inputs_at(model.input_names, sched, model.default_inputs(), t)
             self._grids[dense] = (t, u, mask)
+        # by (effects on, dense): the last run's equilibria, its x, its outputs and the
+        # geometry (q_ref bytes) of the network it ran
         self._warm: dict[
-            tuple[tuple[str, ...], bool], tuple[list[Equilibrium] | Track, FloatArray, FloatArray]
+            tuple[tuple[str, ...], bool],
+            tuple[list[Equilibrium] | Track, FloatArray, FloatArray, bytes],
         ] = {}
         self._groups: dict[tuple[bool, bytes, bytes], Groups] = {}
 
@@ -380,10 +383,10 @@ class Runner:
         key = (tuple(sorted(n for n, e in model.network.effects.items() if e.enabled)), dense)
         warm: list[Equilibrium] | Track | None = None
         if x is not None and key in self._warm:
-            eqs_w, x_w, out_w = self._warm[key]
-            if x_w.shape == x.shape and np.array_equal(x, x_w):
+            eqs_w, x_w, out_w, geom_w = self._warm[key]
+            if x_w.shape == x.shape and np.array_equal(x, x_w) and geom_w == model.q_ref.tobytes():
                 # the same parameters again (a fit's last point re-scored, a refinement's
-                # start): the same model, so the same outputs
+                # start) on the same network (not an anatomy draw's): the same outputs
                 return out_w.copy()
             if float(np.max(np.abs(x - x_w), initial=0.0)) < WARM_RADIUS:
                 warm = eqs_w
@@ -416,5 +419,5 @@ class Runner:
             out = outputs_of(model, [e for e, m in zip(eqs, mask, strict=True) if m])
             done = eqs
         if x is not None:
-            self._warm[key] = (done, x.copy(), out.copy())
+            self._warm[key] = (done, x.copy(), out.copy(), model.q_ref.tobytes())
         return out
