@@ -2,9 +2,10 @@
 """Benchmark of the live node over real DDS (loopback, own domain), against a
 pass-through node that only copies input to output over the same DDS (the floor).
 
-For each input rate: input stamp -> output received latency (median, p99) and
-inputs skipped (inputs without an output). Prints the ratio node / pass-through
-and the highest rate held with nothing skipped.
+For each input rate: input stamp -> output received latency (median, p99), inputs
+skipped (inputs without an output) and the process CPU time per input. Prints the
+ratios node / pass-through of the same run (latency, CPU per input), the share of
+inputs answered, and the highest rate held with nothing skipped.
 
     .venv/bin/python bench/bench_node.py [--rates 100 250 500 750 1000] [--seconds 3]
 """
@@ -177,18 +178,15 @@ def main() -> int:
                 f'process CPU {cpu * 1e6:5.0f} us per input',
                 flush=True,
             )
-    for rate in args.rates:
-        off, floor = results['sim_node_nounc'][rate], results['passthrough'][rate]
-        print(
-            f'ratio sim_node (uncertainty off) / passthrough at {rate:.0f} Hz: '
-            f'p99 {off[1] / floor[1]:.1f}x, median {off[0] / floor[0]:.1f}x'
-        )
-    for rate in args.rates:
-        node, floor = results['sim_node'][rate], results['passthrough'][rate]
-        print(
-            f'ratio sim_node / passthrough at {rate:.0f} Hz: p99 {node[1] / floor[1]:.1f}x, '
-            f'median {node[0] / floor[0]:.1f}x'
-        )
+    for name in ('sim_node_nounc', 'sim_node'):
+        for rate in args.rates:
+            (med, p99, sk, n, cpu), floor = results[name][rate], results['passthrough'][rate]
+            print(
+                f'ratio {name} / passthrough at {rate:.0f} Hz: latency median '
+                f'{med / floor[0]:.2f}x, p99 {p99 / floor[1]:.2f}x; CPU per input '
+                f'{cpu / floor[4]:.2f}x; answered {100.0 * (n - sk) / n:.1f}% '
+                f'(passthrough {100.0 * (floor[3] - floor[2]) / floor[3]:.1f}%)'
+            )
     held = [r for r in args.rates if results['sim_node'][r][2] == 0]
     print(
         f'highest rate held by sim_node with nothing skipped: {max(held) if held else 0:.0f} Hz '

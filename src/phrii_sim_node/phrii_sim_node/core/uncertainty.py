@@ -41,15 +41,23 @@ from scipy.special import erfc
 
 from .backend import Backend
 from .calibration import dorsal_tissue_modulus, overrides_from_map
-from .errors import ConfigError, InputError
+from .errors import ConfigError, InputError, SolverError
 from .kernel import layout as kernel_layout
 from .kernel import sensitivities as kernel_sensitivities
 from .kernel import sensitivity_input as kernel_input
 from .kernel import uncertainty_check as kernel_check
 from .model import Forces, Model, Prepared, compile_model, contact_states
 from .network import Network
-from .outputs import Estimate, _attachments, _attachments_2d
-from .solvers import Equilibrium, constraints, forces, kkt_matrix, prepare, relax_factor
+from .outputs import Estimate, _attachments, _attachments_2d, estimate
+from .solvers import (
+    Equilibrium,
+    constraints,
+    forces,
+    kkt_matrix,
+    prepare,
+    relax_factor,
+    solve_steady,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -68,6 +76,14 @@ Q_STEP_M = 1e-8
 KINK_SIGMAS = 2.0
 #: a site whose nearest breakpoint widens a published std by more than this is flagged
 KINK_RATIO = 1.25
+#: the nonlinearity check solves each source at z = -+CHECK_SIGMAS sd (the band's edge)
+CHECK_SIGMAS = 2.0
+#: an output is beyond first order where the skewness of its three-point response
+#: (Propagator.nonlinear_sources) exceeds this, or that response's std differs from first
+#: order's by more than the factor SPREAD_FACTOR; calibrated on loads -1, -0.75, ... 0.8 N m
+#: of the Maestro network (docs/uncertainty.md), checked on others
+SKEW_MAX = 0.25
+SPREAD_FACTOR = 1.15
 #: how far a site coordinate may move inside a breakpoint's smoothing band before the
 #: sensitivities are refreshed, as a fraction of the band's half-width
 BAND_FRACTION = 1.0
@@ -228,17 +244,29 @@ def input_sources(model: Model, torque_std_nm: float, tension_std_n: float) -> l
     return out
 
 
+def nominal_overrides(net: Network, k_dorsum_n_per_m: float | None = None) -> dict[str, float]:
+    """``compile_model`` overrides of the nominal model: each prior's ``nominal`` on its
+    path (multipliers; a placement prior, additive, is left to the gap fit), and with a
+    map's mean stiffness ``k_dorsum`` [N/m] its calibration, which replaces the priors
+    on the same paths (``calibration.overrides_from_map``)."""
+    out = {pr.path: pr.nominal for pr in net.priors if not pr.additive and pr.nominal != 1.0}
+    if k_dorsum_n_per_m is not None:
+        out.update(overrides_from_map(net, k_dorsum_n_per_m))
+    return out
+
+
 def build_sources(model: Model, settings: Settings) -> Sources:
     """The sources ``settings`` turns on for ``model`` (whose network is read). A map
-    source replaces priors on the same paths (the map measures what they guess)."""
+    source replaces priors on the same paths (the map measures what they guess). The
+    model must be compiled with :func:`nominal_overrides` (``Sources.base_overrides``)."""
     net = model.network
     out: list[Source] = []
-    base: dict[str, float] = {}
     skip: set[str] = set()
     if settings.map is not None:
-        src, base = map_source(net, settings.map)
+        src, calib = map_source(net, settings.map)
         out.append(src)
-        skip = set(base)
+        skip = set(calib)
+    base = nominal_overrides(net, None if settings.map is None else settings.map.k_mean_n_per_m)
     if settings.priors:
         out += prior_sources(net, skip)
     if settings.effects:
@@ -275,11 +303,21 @@ class Uncertainty:
     site_first_order: NDArray[np.int64]  # (U,) FirstOrder per site
     peak_ambiguous: bool  # the two highest pressures are within a few sigma
     sources: tuple[str, ...]  # the sources used
+    # sources whose response over +-CHECK_SIGMAS sd departs from first order (one-sided or
+    # skewed: Propagator.nonlinear_sources), at the sensitivities in use
+    nonlinear: tuple[str, ...] = ()
+    checked: bool = True  # that check ran for the sensitivities in use (False: not yet)
 
     @property
     def trusted(self) -> bool:
-        """First order holds for this estimate (no site near a transition, a clear peak)."""
-        return not self.peak_ambiguous and not bool(self.site_first_order.any())
+        """First order holds for this estimate: no site near a transition, a clear peak,
+        and every source's response over +-1 sd checked and found linear."""
+        return (
+            self.checked
+            and not self.nonlinear
+            and not self.peak_ambiguous
+            and not bool(self.site_first_order.any())
+        )
 
 
 @dataclass(frozen=True)
@@ -352,6 +390,8 @@ class Propagator:
         *,
         refresh_m: float = 2e-4,
         flag_sigmas: float = 3.0,
+        check: bool = True,
+        defer_check: bool = False,
     ) -> None:
         if not (refresh_m >= 0.0 and flag_sigmas > 0.0):
             msg = f'refresh_m {refresh_m} must be >= 0 and flag_sigmas {flag_sigmas} > 0'
@@ -393,6 +433,27 @@ class Propagator:
                 msg = f'source {s.name}: nothing to perturb (overrides, effect or input)'
                 raise ConfigError(msg)
         self._step_array = np.array(self._steps)
+        # the nonlinearity check's models at z = -+CHECK_SIGMAS sd (None: an input moves)
+        self.check, self.defer_check = check, defer_check
+        self._check_models: list[tuple[Model, Model] | None] = []
+        for s in sources.sources if check else ():
+            zs = (-CHECK_SIGMAS * s.sigma, CHECK_SIGMAS * s.sigma)
+            if s.input is not None:
+                self._check_models.append(None)
+            elif s.overrides is not None:
+                pair = []
+                for z in zs:
+                    ov = dict(base)
+                    for k, v in s.overrides(z).items():
+                        ov[k] = ov.get(k, 1.0) * v
+                    pair.append(compile_model(net, ov, backend))
+                self._check_models.append((pair[0], pair[1]))
+            else:
+                lo, hi = (compile_model(_effect_at(net, s, z), base, backend) for z in zs)
+                self._check_models.append((lo, hi))
+        self._nonlinear: tuple[str, ...] = ()
+        self._checked = True
+        self._pending: tuple[Equilibrium, Estimate, float | None] | None = None
         self._sigma = np.array([s.sigma for s in sources.sources])
         # a refresh in one call into the compiled kernel (2D) where every source's model
         # has the nominal one's layout; else the numpy path (any backend)
@@ -475,6 +536,7 @@ class Propagator:
         if stale:
             self._refresh(self.sensitivities(eq, dt, tuple(state)))
             self._state = state
+            self._start_check(eq, est, dt)
         sites, peak, peak_std = self._flags(f, delta, est)
         if stale:
             self._box(delta, f.ut.tolist(), f.fn.tolist(), sites)
@@ -494,6 +556,7 @@ class Propagator:
             self._refresh(self.sensitivities(eq, dt, tuple(state)))
             self._state = state
             self._state_arr = np.array(state, dtype=np.int64)
+            self._start_check(eq, est, dt)
             _, top, ties = self._check(f, est, False)
             self._box(f.delta.tolist(), f.ut.tolist(), f.fn.tolist(), tuple(flags.tolist()))
         if ties:
@@ -515,7 +578,7 @@ class Propagator:
         """The result for these flags, the same object as the last while nothing changed."""
         std = self._std
         assert std is not None
-        key = (sites, peak, peak_std)
+        key = (sites, peak, peak_std, self._nonlinear, self._checked)
         last = self._last
         if (
             last is not None
@@ -532,9 +595,108 @@ class Propagator:
             np.array(sites, dtype=np.int64),
             peak,
             std.sources,
+            self._nonlinear,
+            self._checked,
         )
         self._last, self._last_key = out, key
         return out
+
+    # -- the nonlinearity check
+
+    def _start_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
+        """At a refresh: the nonlinearity check now, or (``defer_check``) at the next
+        :meth:`finish_check`; until then the estimates are not trusted."""
+        if not self.check:
+            return
+        if self.defer_check:
+            self._pending, self._nonlinear, self._checked = (eq, est, dt), (), False
+        else:
+            self._nonlinear, self._checked = self.nonlinear_sources(eq, est, dt), True
+
+    def finish_check(self) -> bool:
+        """Run a deferred nonlinearity check (the live node: after publishing the
+        estimate that refreshed); True when one ran. The next :meth:`update` reports it."""
+        if self._pending is None:
+            return False
+        eq, est, dt = self._pending
+        self._pending = None
+        self._nonlinear, self._checked = self.nonlinear_sources(eq, est, dt), True
+        self._last = None
+        return True
+
+    def nonlinear_sources(
+        self, eq: Equilibrium, est: Estimate, dt: float | None = None
+    ) -> tuple[str, ...]:
+        """The sources whose response out to ``+-CHECK_SIGMAS`` sd departs from first order
+        on a published output (translation, rotation, normal force per site).
+
+        Per source two real solves (the model at ``z = -+CHECK_SIGMAS sigma``,
+        warm-started at ``eq`` with its history) give ``y = y0 + a z + b z^2`` through
+        three points (per sigma). Over independent sources that response has variance
+        ``sum (a^2 + 2 b^2)`` and third central moment ``sum (6 a^2 b + 8 b^3)``. An output
+        whose skewness exceeds ``SKEW_MAX`` (a one-sided response: a breakpoint or a
+        contact change inside the band, or a heavy tail), or whose three-point std is
+        beyond ``SPREAD_FACTOR`` of first order's, is beyond first order; the sources
+        that make most of its departure are named. A perturbed solve that fails names
+        its source too."""
+        g, a, b, floor, failed = self.responses(eq, est, dt)
+        # y = y0 + sum_j (a_j z_j + b_j z_j^2), z_j ~ N(0, 1) independent: variance
+        # sum (a^2 + 2 b^2), third central moment sum (6 a^2 b + 8 b^3)
+        var = np.maximum((a**2 + 2.0 * b**2).sum(axis=1), floor**2)
+        m3 = 6.0 * a**2 * b + 8.0 * b**3
+        skew = m3.sum(axis=1) / var**1.5
+        fo = np.maximum(np.sqrt((g**2).sum(axis=1)), floor)
+        spread = np.sqrt(var) / fo
+        bad = (np.abs(skew) > SKEW_MAX) | (spread > SPREAD_FACTOR) | (spread < 1.0 / SPREAD_FACTOR)
+        named = set()
+        for r in np.flatnonzero(bad):
+            # the sources that make the output's departure: those with at least half the
+            # largest share of its third moment or of its extra variance
+            share = np.abs(m3[r]) + np.abs(a[r] ** 2 + 2.0 * b[r] ** 2 - g[r] ** 2) * math.sqrt(
+                var[r]
+            )
+            named.update(np.flatnonzero(share >= 0.5 * share.max()).tolist())
+        names = self.sources.names
+        return tuple(n for j, n in enumerate(names) if failed[j] or j in named)
+
+    def responses(
+        self, eq: Equilibrium, est: Estimate, dt: float | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, list[bool]]:
+        """Per published output (rows) and source (columns), per sigma: the first-order
+        change ``g``, the half-difference ``a`` and the curvature ``b`` of the solves at
+        ``-+CHECK_SIGMAS`` sd; per output the smallest std that matters (a fixed output,
+        such as a lifted site's force, is compared with it), and per source whether a
+        perturbed solve failed (:meth:`nonlinear_sources`)."""
+        sens = self._sens
+        assert sens is not None
+        model = self.model
+        n_pub = 2 * 3 * sens.n_att + sens.n_sites
+        g = sens.G[:n_pub]
+        # [m or rad], [N]
+        floor = np.concatenate([np.full(6 * sens.n_att, 1e-7), np.full(sens.n_sites, 1e-4)])
+        y0 = _published(est)
+        a = np.zeros_like(g)
+        b = np.zeros_like(g)
+        failed = []
+        h = CHECK_SIGMAS
+        for j, src in enumerate(self.sources.sources):
+            ys = []
+            for k, sign in enumerate((-1.0, 1.0)):
+                pair = self._check_models[j]
+                m, u = (model, eq.u.copy()) if pair is None else (pair[k], eq.u)
+                if pair is None:
+                    assert src.input is not None
+                    u[model.input_index(src.input)] += sign * h * src.sigma
+                try:
+                    e = solve_steady(m, u, guess=eq, history=eq.history, dt=dt, fallbacks=False)
+                except (SolverError, InputError):
+                    break
+                ys.append(_published(estimate(m, e)))
+            failed.append(len(ys) < 2)
+            if len(ys) == 2:
+                a[:, j] = (ys[1] - ys[0]) / (2.0 * h)
+                b[:, j] = (ys[1] + ys[0] - 2.0 * y0) / (2.0 * h * h)
+        return g, a, b, floor, failed
 
     def _box(
         self, delta: list[float], ut: list[list[float]], fn: list[float], flags: tuple[int, ...]
@@ -959,6 +1121,12 @@ def _edges(breakpoints: FloatArray, w: float) -> list[float]:
     """Each breakpoint's smoothing band ``[x - w, x + w]`` as sorted edges [m] (padding
     columns dropped); odd zones between them are inside a band."""
     return [float(x + s) for x in breakpoints if x < 1e8 for s in (-w, w)]
+
+
+def _published(e: Estimate) -> FloatArray:
+    """The outputs the node publishes a std for, in :class:`Sensitivity` row order:
+    translation (A*3) [m], rotation (A*3) [rad], normal force (U) [N]."""
+    return np.concatenate([e.translation.ravel(), e.rotation.ravel(), e.normal_force])
 
 
 def _effect_at(net: Network, s: Source, z: float) -> Network:

@@ -241,9 +241,10 @@ class Template:
         if n is not None:
             end = off + k * size
             inside = [(o, p, d) for o, p, d, _ in self._order if off <= o < end]
-            if any(d != dt for _, _, d in inside) or sum(
-                (1 if c is None else c) for o, _, _, c in self._order if off <= o < end
-            ) != k:
+            if (
+                any(d != dt for _, _, d in inside)
+                or sum((1 if c is None else c) for o, _, _, c in self._order if off <= o < end) != k
+            ):
                 msg = f'{path}: {n} numbers of {dt} are not stored back to back'
                 raise Unsupported(msg)
         return np.frombuffer(self.buf, dtype=dt, count=k, offset=off)
@@ -251,3 +252,33 @@ class Template:
     def data(self) -> bytes:
         """The message as it is now (a copy: the template can be written again at once)."""
         return bytes(self.buf)
+
+
+class Reader:
+    """Reads the numbers of messages laid out as a reference message (the same strings
+    and sequence lengths: :meth:`same`) at the reference's offsets, without decoding
+    the rest; ``text`` holds the strings they share."""
+
+    def __init__(self, data: bytes, msgtype: str, fielddefs: Any) -> None:
+        lay = _layout(data, msgtype, fielddefs)
+        self.size = len(data)
+        self.text = lay.text
+        self._structural = lay.structural
+        self._key = np.frombuffer(data, dtype=np.uint8)[lay.structural].tobytes()
+        self._leaves = {path: (dt, off, count) for path, dt, off, count in lay.leaves}
+
+    def same(self, data: bytes) -> bool:
+        """``data`` has the reference's layout (length, strings, sequence counts)."""
+        if len(data) != self.size:
+            return False
+        return bool(np.frombuffer(data, dtype=np.uint8)[self._structural].tobytes() == self._key)
+
+    def offset(self, path: str, index: int = 0) -> tuple[str, int]:
+        """(struct format, byte offset) of the number at ``path`` (``index``: in a sequence),
+        for ``struct.unpack_from`` on a message that is :meth:`same`."""
+        dt, off, count = self._leaves[path]
+        if count is not None and not 0 <= index < count:
+            msg = f'{path}[{index}] beyond its {count} numbers'
+            raise IndexError(msg)
+        d = np.dtype(dt)
+        return '<' + d.char, off + index * d.itemsize

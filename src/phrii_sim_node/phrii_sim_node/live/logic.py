@@ -104,6 +104,8 @@ def rate(arrivals: deque[float]) -> float:
 
 
 def _duplicates(names: Sequence[str]) -> list[str]:
+    if len(set(names)) == len(names):
+        return []
     return sorted(n for n, k in Counter(names).items() if k > 1)
 
 
@@ -275,8 +277,8 @@ class LiveEstimator:
             return self._invalid(stamp, torque, f'solver failed: {err}', 'solver')
         dt = time.perf_counter() - t0
         c.solve_times.append(dt)
-        rot = np.degrees(np.abs(step.estimate.rotation).max(axis=1))
-        if rot.max() > self.config.max_rotation_deg:
+        if float(np.abs(step.estimate.rotation).max()) > math.radians(self.config.max_rotation_deg):
+            rot = np.degrees(np.abs(step.estimate.rotation).max(axis=1))
             a = int(rot.argmax())
             name = self.model.attachment_names[a]
             self.est.restore(before)  # as after a failed solve: the step left no trace

@@ -14,6 +14,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import struct
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -22,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, Vector3
 from rcl_interfaces.msg import (
@@ -45,17 +47,22 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from phrii_msgs.msg import PressureMap, RelativeDisplacement, StrapTension
 
-from ..core.calibration import overrides_from_map
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.estimator import Mode
 from ..core.model import compile_model
-from ..core.uncertainty import Propagator, Settings, Uncertainty, build_sources
+from ..core.uncertainty import (
+    Propagator,
+    Settings,
+    Uncertainty,
+    build_sources,
+    nominal_overrides,
+)
 from ..io.bags import typestore
-from ..io.cdr import Template
+from ..io.cdr import Reader, Template, Unsupported
 from ..io.config import default_model_config, load_network
 from ..io.errors import one_line
 from ..io.stiffness_map import read_map_mean, read_map_spread
-from .logic import LiveConfig, LiveEstimator, Result, rate
+from .logic import LiveConfig, LiveEstimator, Result, check_joint_state, rate
 
 RCLError = _rclpy.RCLError
 
@@ -160,6 +167,15 @@ _DISP_TYPE = 'phrii_msgs/msg/RelativeDisplacement'
 _PRESS_TYPE = 'phrii_msgs/msg/PressureMap'
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """A torque input's layout, and where its stamp and MCP effort are [bytes]."""
+
+    reader: Reader
+    stamp_at: int
+    effort_at: int
+
+
 @dataclass
 class _Out:
     """A serialized output message and writable views of its numbers."""
@@ -202,9 +218,9 @@ class SimNode(Node):
             msg = f'parameter mode: quasi_static or dynamic, got {mode!r}'
             raise ConfigError(msg)
         net = load_network(path)
-        overrides = None
-        if p['dorsum_map']:
-            overrides = overrides_from_map(net, read_map_mean(str(p['dorsum_map'])))
+        # the priors' nominals, and the map's calibration where a map is given
+        k_map = read_map_mean(str(p['dorsum_map'])) if p['dorsum_map'] else None
+        overrides = nominal_overrides(net, k_map)
         self.model = compile_model(net, overrides)
         self.propagator = self._propagator(p)
         if p['torque_input'] not in self.model.input_names:
@@ -237,12 +253,14 @@ class SimNode(Node):
         self.press_period = float(p['pressure_map_period'])
         self.pose_period = float(p['pose_period'])
         self._last_press = self._last_pose = -math.inf
+        self._fielddefs = typestore().fielddefs
+        self._torque_layout: _Layout | None = None
         self._templates()
         self._last_valid_stamp: float | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'model {path} ({self.model.network.name}), mode {mode}'
-            + (f', dorsum calibrated to {p["dorsum_map"]}' if overrides else '')
+            + (f', dorsum calibrated to {p["dorsum_map"]}' if k_map is not None else '')
         )
 
         in_qos = QoSProfile(depth=int(p['input_depth']))
@@ -278,7 +296,7 @@ class SimNode(Node):
         # never queues without bound and never falls behind by more than one input,
         # without a second thread competing for the GIL.
         self._torque_sub = self.create_subscription(
-            JointState, 'maestro/mcp_torque', self._on_torque, in_qos
+            JointState, 'maestro/mcp_torque', self._on_torque, in_qos, raw=True
         )
         self._tension_sub = self.create_subscription(
             StrapTension, 'maestro/strap_tension', self._on_tension, in_qos
@@ -384,34 +402,65 @@ class SimNode(Node):
                 return out
             out.append(got[0])
 
-    def _on_torque(self, msg: JointState) -> None:
+    def _on_torque(self, data: bytes) -> None:
         # At most one input waits while one is solved: with one newer input waiting (a
         # controller's jitter), this one is solved and then that one; with more, the
         # node is behind, so it goes straight to the newest and counts the rest.
-        # Waiting torques are taken serialised: when the node is behind, the ones it skips
-        # cost no conversion to Python objects.
-        pending: JointState | None = msg
+        # Torques are taken serialised: the ones skipped cost no conversion, and one laid
+        # out as the last good one is read at its offsets (_solve_and_publish).
+        pending: bytes | None = data
         while pending is not None:
             for t_msg in self._take_waiting(self._tension_sub):
                 self._on_tension(t_msg)
             newer = self._take_waiting(self._torque_sub, raw=True)
             if len(newer) > 1:
                 self.live.counters.skipped += len(newer)
-                pending = deserialize_message(newer.pop(), JointState)
+                pending = newer.pop()
                 newer = []
             self._solve_and_publish(pending)
-            pending = deserialize_message(newer[0], JointState) if newer else None
+            pending = newer[0] if newer else None
 
-    def _solve_and_publish(self, msg: JointState) -> None:
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        result = self.live.joint_state(
-            stamp, msg.name, msg.effort, self._now(), msg.position, msg.velocity
-        )
+    def _solve_and_publish(self, data: bytes) -> None:
+        fast = self._torque_layout
+        if fast is not None and fast.reader.same(data):
+            # the names, and the lengths of position, velocity and effort, are those of
+            # an input already checked: only its stamp and the MCP effort are new
+            sec, nanosec = struct.unpack_from('<iI', data, fast.stamp_at)
+            (torque,) = struct.unpack_from('<d', data, fast.effort_at)
+            stamp = Time(sec=sec, nanosec=nanosec)
+            result = self.live.torque(sec + 1e-9 * nanosec, torque, self._now())
+        else:
+            msg = deserialize_message(data, JointState)
+            stamp = msg.header.stamp
+            result = self.live.joint_state(
+                stamp.sec + 1e-9 * stamp.nanosec,
+                msg.name,
+                msg.effort,
+                self._now(),
+                msg.position,
+                msg.velocity,
+            )
+            self._learn_layout(data, msg)
         try:
-            self._publish(result, msg.header.stamp)
+            self._publish(result, stamp)
         except Exception as err:
             if rclpy.ok():
                 self.get_logger().error(f'publishing failed: {err}')
+
+    def _learn_layout(self, data: bytes, msg: JointState) -> None:
+        """Keep the layout of a well-formed torque input that carries the MCP joint, so
+        that the next ones laid out alike are read without decoding."""
+        j = self.live.config.mcp_joint
+        names = list(msg.name)
+        if check_joint_state(names, msg.effort, msg.position, msg.velocity) or j not in names:
+            return
+        try:
+            reader = Reader(data, 'sensor_msgs/msg/JointState', self._fielddefs)
+            _, effort_at = reader.offset('effort', names.index(j))
+            _, stamp_at = reader.offset('header.stamp.sec')
+        except (Unsupported, KeyError, IndexError):
+            return
+        self._torque_layout = _Layout(reader, stamp_at, effort_at)
 
     def _on_tension(self, msg: StrapTension) -> None:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -438,7 +487,7 @@ class SimNode(Node):
         with them empty (uncertainty off, or not propagated for this estimate)."""
         m = self.model
         a, u = len(m.attachment_names), m.n_sites
-        defs = typestore().fielddefs
+        defs = self._fielddefs
         sources = [] if self.propagator is None else list(self.propagator.sources.names)
 
         def disp_template(std: bool) -> _Out:
