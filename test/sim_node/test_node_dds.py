@@ -496,3 +496,32 @@ def test_hundreds_of_malformed_messages_leave_the_node_answering(
         assert good.valid and list(good.strap_tension) == [3.0, 3.0]
     finally:
         live.close()
+
+
+def test_a_tension_with_thousands_of_unknown_names_gives_short_throttled_reasons(
+    ros_env: dict[str, str],
+) -> None:
+    """Through the real node: 50 StrapTension messages with 10 000 unknown names each, as
+    fast as they go. Each reason names the first few and counts the rest (a status of a
+    few hundred bytes, not 280 kB), and the same problem is reported at most every
+    PROBLEM_PERIOD, so /diagnostics is not flooded."""
+    live = LiveNode(ros_env)
+    try:
+        live.torque(1.0, 0.1, retry=True)
+        live.spin_until(lambda: False, 1.1)  # past the log throttle of that warning
+        names = [f'strap_{i}' for i in range(10_000)]
+        for _ in range(50):
+            live.tension(1.5, names, [1.0] * len(names))
+        assert live.spin_until(
+            lambda: any('unknown strap name' in st.message for d in live.diag for st in d.status),
+            10,
+        )
+        live.spin_until(lambda: False, 0.5)
+        problems = [st for d in live.diag for st in d.status if 'unknown strap name' in st.message]
+        assert all(len(st.message) < 400 for st in problems), len(problems[0].message)
+        assert 'and 9995 more' in problems[0].message, problems[0].message
+        assert len(problems) <= 10, len(problems)  # one per PROBLEM_PERIOD at the most
+    finally:
+        log = live.close()
+    lines = [ln for ln in log.splitlines() if 'unknown strap name' in ln]
+    assert lines and max(len(ln) for ln in lines) < 500, max(len(ln) for ln in lines)

@@ -103,6 +103,18 @@ def rate(arrivals: deque[float]) -> float:
     return (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
 
 
+#: a reason names at most this many offending names, then how many more there were
+MAX_NAMED = 5
+
+
+def named(items: Sequence[str]) -> str:
+    """``items`` for a reason: the first MAX_NAMED, then the count of the rest (a message
+    with 10 000 bad names gives a reason of a line, not of the message's size)."""
+    shown = [str(x)[:64] for x in items[:MAX_NAMED]]
+    more = len(items) - len(shown)
+    return f'{shown}' + (f' and {more} more' if more > 0 else '')
+
+
 def _duplicates(names: Sequence[str]) -> list[str]:
     if len(set(names)) == len(names):
         return []
@@ -122,7 +134,7 @@ def check_joint_state(
             return f'JointState.{label} has {len(arr)} entries for {len(names)} names'
     dup = _duplicates(names)
     if dup:
-        return f'JointState.name lists {dup} more than once'
+        return f'JointState.name lists {named(dup)} more than once'
     return ''
 
 
@@ -195,23 +207,24 @@ class LiveEstimator:
             return f'strap tension message has {len(names)} names but {len(values)} tensions'
         dup = _duplicates(names)
         if dup:
-            return f'StrapTension.name lists {dup} more than once'
+            return f'StrapTension.name lists {named(dup)} more than once'
         unknown = [n for n in names if n not in self.model.strap_names]
         if unknown:
-            return f'unknown strap name(s) {unknown} (model straps: {list(self.model.strap_names)})'
+            straps = list(self.model.strap_names)
+            return f'unknown strap name(s) {named(unknown)} (model straps: {straps})'
         bad = [n for n, v in zip(names, values, strict=True) if not math.isfinite(v)]
         if bad:
-            return f'strap tension not finite for {bad}'
+            return f'strap tension not finite for {named(bad)}'
         neg = [f'{n}={v:g} N' for n, v in zip(names, values, strict=True) if v < 0.0]
         if neg:
-            return f'negative strap tension {neg}'
+            return f'negative strap tension {named(neg)}'
         big = [
             f'{n}={v:g} N'
             for n, v in zip(names, values, strict=True)
             if v > self.config.max_tension
         ]
         if big:
-            return f'strap tension above {self.config.max_tension:g} N: {big}'
+            return f'strap tension above {self.config.max_tension:g} N: {named(big)}'
         reason = self._check_stamp('strap tension', stamp, now)
         if reason:
             return reason

@@ -163,6 +163,8 @@ RUNTIME = (
 _LIVE_FIELDS = RUNTIME[:6]
 
 
+#: shortest interval between two /diagnostics statuses of the same problem [s]
+PROBLEM_PERIOD = 0.1
 _DISP_TYPE = 'phrii_msgs/msg/RelativeDisplacement'
 _PRESS_TYPE = 'phrii_msgs/msg/PressureMap'
 
@@ -249,6 +251,7 @@ class SimNode(Node):
         self.marker_period = float(p['marker_period'])
         self._last_marker = -math.inf
         self._last_warning = -math.inf
+        self._last_problem, self._last_problem_t = '', -math.inf
         self._reference_frames = [self.model.bone_names[b] for b in self.model.attachment_bone]
         self.press_period = float(p['pressure_map_period'])
         self.pose_period = float(p['pose_period'])
@@ -347,7 +350,9 @@ class SimNode(Node):
             tension_std_n=float(p['tension_std']) if inputs else 0.0,
         )
         sources = build_sources(self.model, settings)
-        return Propagator(self.model, sources) if sources.sources else None
+        # the nonlinearity check (two solves per source) runs after the estimate that
+        # refreshed the sensitivities is published; that estimate is not trusted
+        return Propagator(self.model, sources, defer_check=True) if sources.sources else None
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Apply run-time thresholds (their ranges are checked by rclpy before this;
@@ -593,6 +598,11 @@ class SimNode(Node):
             self._last_pose = t
             self._publish_pose(e, stamp)
         self._publish_markers(stamp, e, unc)
+        if self.propagator is not None:
+            try:
+                self.propagator.finish_check()
+            except (InputError, SolverError, ConfigError) as err:
+                self._warn_throttled(f'uncertainty check failed: {err}')
 
     def _publish_pressure(self, e: Any, unc: Uncertainty | None, stamp: Any) -> None:
         out = self._press_out if unc is None or self._press_out_std is None else self._press_out_std
@@ -707,6 +717,12 @@ class SimNode(Node):
         return arr
 
     def _problem_diagnostic(self, reason: str) -> None:
+        # a stream of bad inputs gives at most PROBLEM_PERIOD's rate of statuses; a new
+        # reason goes out at once (the counts say how many there were)
+        now = time.monotonic()
+        if reason == self._last_problem and now - self._last_problem_t < PROBLEM_PERIOD:
+            return
+        self._last_problem, self._last_problem_t = reason, now
         c = self.live.counters
         self.pub_diag.publish(
             self._status(
