@@ -311,7 +311,7 @@ class Uncertainty:
     @property
     def trusted(self) -> bool:
         """First order holds for this estimate: no site near a transition, a clear peak,
-        and every source's response over +-1 sd checked and found linear."""
+        and every source's response out to +-CHECK_SIGMAS sd checked and found linear."""
         return (
             self.checked
             and not self.nonlinear

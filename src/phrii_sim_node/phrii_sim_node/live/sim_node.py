@@ -7,6 +7,16 @@ estimate per torque message: relative displacement of the attachments, the
 pressure map, the attachment pose and pressure markers, and diagnostics. The
 physics and every input check live in the ROS-free core (:mod:`.live`); this
 module only converts messages.
+
+Rates: ``phrii/relative_displacement`` one per torque input (first, as serialized
+bytes of a template filled in place); ``phrii/pressure_map`` and
+``phrii/attachment_pose`` (and TF) per input while subscribed, thinned to
+``pressure_map_period`` and ``pose_period`` of input stamps (0: every estimate);
+``phrii/pressure_markers`` at most every ``marker_period`` (wall clock);
+``/diagnostics`` a summary every ``diagnostics_period`` and a problem status per bad
+input, the same problem at most every ``PROBLEM_PERIOD``. An estimate that refreshed
+the uncertainty's sensitivities is published with ``uncertainty_trusted`` false: the
+nonlinearity check of those sensitivities runs after it is published.
 """
 
 from __future__ import annotations
