@@ -7,6 +7,16 @@ estimate per torque message: relative displacement of the attachments, the
 pressure map, the attachment pose and pressure markers, and diagnostics. The
 physics and every input check live in the ROS-free core (:mod:`.live`); this
 module only converts messages.
+
+Rates: ``phrii/relative_displacement`` one per torque input (first, as serialized
+bytes of a template filled in place); ``phrii/pressure_map`` and
+``phrii/attachment_pose`` (and TF) per input while subscribed, thinned to
+``pressure_map_period`` and ``pose_period`` of input stamps (0: every estimate);
+``phrii/pressure_markers`` at most every ``marker_period`` (wall clock);
+``/diagnostics`` a summary every ``diagnostics_period`` and a problem status per bad
+input, the same problem at most every ``PROBLEM_PERIOD``. An estimate that refreshed
+the uncertainty's sensitivities is published with ``uncertainty_trusted`` false: the
+nonlinearity check of those sensitivities runs after it is published.
 """
 
 from __future__ import annotations
@@ -14,6 +24,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import struct
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -22,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, Vector3
 from rcl_interfaces.msg import (
@@ -45,17 +57,22 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from phrii_msgs.msg import PressureMap, RelativeDisplacement, StrapTension
 
-from ..core.calibration import overrides_from_map
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.estimator import Mode
 from ..core.model import compile_model
-from ..core.uncertainty import Propagator, Settings, Uncertainty, build_sources
+from ..core.uncertainty import (
+    Propagator,
+    Settings,
+    Uncertainty,
+    build_sources,
+    nominal_overrides,
+)
 from ..io.bags import typestore
-from ..io.cdr import Template
+from ..io.cdr import Reader, Template, Unsupported
 from ..io.config import default_model_config, load_network
 from ..io.errors import one_line
 from ..io.stiffness_map import read_map_mean, read_map_spread
-from .logic import LiveConfig, LiveEstimator, Result, rate
+from .logic import LiveConfig, LiveEstimator, Result, check_joint_state, rate
 
 RCLError = _rclpy.RCLError
 
@@ -156,8 +173,19 @@ RUNTIME = (
 _LIVE_FIELDS = RUNTIME[:6]
 
 
+#: shortest interval between two /diagnostics statuses of the same problem [s]
+PROBLEM_PERIOD = 0.1
 _DISP_TYPE = 'phrii_msgs/msg/RelativeDisplacement'
 _PRESS_TYPE = 'phrii_msgs/msg/PressureMap'
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """A torque input's layout, and where its stamp and MCP effort are [bytes]."""
+
+    reader: Reader
+    stamp_at: int
+    effort_at: int
 
 
 @dataclass
@@ -202,9 +230,9 @@ class SimNode(Node):
             msg = f'parameter mode: quasi_static or dynamic, got {mode!r}'
             raise ConfigError(msg)
         net = load_network(path)
-        overrides = None
-        if p['dorsum_map']:
-            overrides = overrides_from_map(net, read_map_mean(str(p['dorsum_map'])))
+        # the priors' nominals, and the map's calibration where a map is given
+        k_map = read_map_mean(str(p['dorsum_map'])) if p['dorsum_map'] else None
+        overrides = nominal_overrides(net, k_map)
         self.model = compile_model(net, overrides)
         self.propagator = self._propagator(p)
         if p['torque_input'] not in self.model.input_names:
@@ -233,16 +261,19 @@ class SimNode(Node):
         self.marker_period = float(p['marker_period'])
         self._last_marker = -math.inf
         self._last_warning = -math.inf
+        self._last_problem, self._last_problem_t = '', -math.inf
         self._reference_frames = [self.model.bone_names[b] for b in self.model.attachment_bone]
         self.press_period = float(p['pressure_map_period'])
         self.pose_period = float(p['pose_period'])
         self._last_press = self._last_pose = -math.inf
+        self._fielddefs = typestore().fielddefs
+        self._torque_layout: _Layout | None = None
         self._templates()
         self._last_valid_stamp: float | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'model {path} ({self.model.network.name}), mode {mode}'
-            + (f', dorsum calibrated to {p["dorsum_map"]}' if overrides else '')
+            + (f', dorsum calibrated to {p["dorsum_map"]}' if k_map is not None else '')
         )
 
         in_qos = QoSProfile(depth=int(p['input_depth']))
@@ -278,7 +309,7 @@ class SimNode(Node):
         # never queues without bound and never falls behind by more than one input,
         # without a second thread competing for the GIL.
         self._torque_sub = self.create_subscription(
-            JointState, 'maestro/mcp_torque', self._on_torque, in_qos
+            JointState, 'maestro/mcp_torque', self._on_torque, in_qos, raw=True
         )
         self._tension_sub = self.create_subscription(
             StrapTension, 'maestro/strap_tension', self._on_tension, in_qos
@@ -329,7 +360,9 @@ class SimNode(Node):
             tension_std_n=float(p['tension_std']) if inputs else 0.0,
         )
         sources = build_sources(self.model, settings)
-        return Propagator(self.model, sources) if sources.sources else None
+        # the nonlinearity check (two solves per source) runs after the estimate that
+        # refreshed the sensitivities is published; that estimate is not trusted
+        return Propagator(self.model, sources, defer_check=True) if sources.sources else None
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Apply run-time thresholds (their ranges are checked by rclpy before this;
@@ -384,34 +417,65 @@ class SimNode(Node):
                 return out
             out.append(got[0])
 
-    def _on_torque(self, msg: JointState) -> None:
+    def _on_torque(self, data: bytes) -> None:
         # At most one input waits while one is solved: with one newer input waiting (a
         # controller's jitter), this one is solved and then that one; with more, the
         # node is behind, so it goes straight to the newest and counts the rest.
-        # Waiting torques are taken serialised: when the node is behind, the ones it skips
-        # cost no conversion to Python objects.
-        pending: JointState | None = msg
+        # Torques are taken serialised: the ones skipped cost no conversion, and one laid
+        # out as the last good one is read at its offsets (_solve_and_publish).
+        pending: bytes | None = data
         while pending is not None:
             for t_msg in self._take_waiting(self._tension_sub):
                 self._on_tension(t_msg)
             newer = self._take_waiting(self._torque_sub, raw=True)
             if len(newer) > 1:
                 self.live.counters.skipped += len(newer)
-                pending = deserialize_message(newer.pop(), JointState)
+                pending = newer.pop()
                 newer = []
             self._solve_and_publish(pending)
-            pending = deserialize_message(newer[0], JointState) if newer else None
+            pending = newer[0] if newer else None
 
-    def _solve_and_publish(self, msg: JointState) -> None:
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        result = self.live.joint_state(
-            stamp, msg.name, msg.effort, self._now(), msg.position, msg.velocity
-        )
+    def _solve_and_publish(self, data: bytes) -> None:
+        fast = self._torque_layout
+        if fast is not None and fast.reader.same(data):
+            # the names, and the lengths of position, velocity and effort, are those of
+            # an input already checked: only its stamp and the MCP effort are new
+            sec, nanosec = struct.unpack_from('<iI', data, fast.stamp_at)
+            (torque,) = struct.unpack_from('<d', data, fast.effort_at)
+            stamp = Time(sec=sec, nanosec=nanosec)
+            result = self.live.torque(sec + 1e-9 * nanosec, torque, self._now())
+        else:
+            msg = deserialize_message(data, JointState)
+            stamp = msg.header.stamp
+            result = self.live.joint_state(
+                stamp.sec + 1e-9 * stamp.nanosec,
+                msg.name,
+                msg.effort,
+                self._now(),
+                msg.position,
+                msg.velocity,
+            )
+            self._learn_layout(data, msg)
         try:
-            self._publish(result, msg.header.stamp)
+            self._publish(result, stamp)
         except Exception as err:
             if rclpy.ok():
                 self.get_logger().error(f'publishing failed: {err}')
+
+    def _learn_layout(self, data: bytes, msg: JointState) -> None:
+        """Keep the layout of a well-formed torque input that carries the MCP joint, so
+        that the next ones laid out alike are read without decoding."""
+        j = self.live.config.mcp_joint
+        names = list(msg.name)
+        if check_joint_state(names, msg.effort, msg.position, msg.velocity) or j not in names:
+            return
+        try:
+            reader = Reader(data, 'sensor_msgs/msg/JointState', self._fielddefs)
+            _, effort_at = reader.offset('effort', names.index(j))
+            _, stamp_at = reader.offset('header.stamp.sec')
+        except (Unsupported, KeyError, IndexError):
+            return
+        self._torque_layout = _Layout(reader, stamp_at, effort_at)
 
     def _on_tension(self, msg: StrapTension) -> None:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -438,7 +502,7 @@ class SimNode(Node):
         with them empty (uncertainty off, or not propagated for this estimate)."""
         m = self.model
         a, u = len(m.attachment_names), m.n_sites
-        defs = typestore().fielddefs
+        defs = self._fielddefs
         sources = [] if self.propagator is None else list(self.propagator.sources.names)
 
         def disp_template(std: bool) -> _Out:
@@ -544,6 +608,11 @@ class SimNode(Node):
             self._last_pose = t
             self._publish_pose(e, stamp)
         self._publish_markers(stamp, e, unc)
+        if self.propagator is not None:
+            try:
+                self.propagator.finish_check()
+            except (InputError, SolverError, ConfigError) as err:
+                self._warn_throttled(f'uncertainty check failed: {err}')
 
     def _publish_pressure(self, e: Any, unc: Uncertainty | None, stamp: Any) -> None:
         out = self._press_out if unc is None or self._press_out_std is None else self._press_out_std
@@ -658,6 +727,12 @@ class SimNode(Node):
         return arr
 
     def _problem_diagnostic(self, reason: str) -> None:
+        # a stream of bad inputs gives at most PROBLEM_PERIOD's rate of statuses; a new
+        # reason goes out at once (the counts say how many there were)
+        now = time.monotonic()
+        if reason == self._last_problem and now - self._last_problem_t < PROBLEM_PERIOD:
+            return
+        self._last_problem, self._last_problem_t = reason, now
         c = self.live.counters
         self.pub_diag.publish(
             self._status(
