@@ -20,6 +20,6 @@ echo "== 2/3 replaying bags/session/maestro_session (synthetic, 51 s) through si
 phrii-replay bags/session/maestro_session -o "$OUT/estimates" --rate 1.0 \
   --dorsum-map "$OUT/dorsum_map.yaml"
 echo "== 3/3 summary and Experiment 1 sweep"
-phrii-sim summary "$OUT/estimates" --out "$OUT"
+phrii-sim summary "$OUT/estimates" --out "$OUT/summary"
 phrii-sim sweep --out "$OUT/sweep"
-echo "== done: $OUT (summary.md, summary.png, dorsum_map.yaml/.png, estimates/, sweep/)"
+echo "== done: $OUT (summary/, dorsum_map.yaml/.png, estimates/, sweep/)"
