@@ -822,6 +822,13 @@ def main(args: list[str] | None = None) -> int:
         # stopped while starting (the node is on the graph before its publishers exist)
         rclpy.try_shutdown()
         return 0
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # a signal shut the context down while the node was being built: a stop, not a
+        # failure (rclpy's handler invalidates the context; the next create_* raises)
+        rclpy.try_shutdown()
+        return 0
     # what was built so far (the model, rclpy, numpy, the message templates) lives as
     # long as the node: out of the collector's reach, so a collection at 1 kHz only
     # walks what the inputs allocate (a full one otherwise walks every object built)
