@@ -5,6 +5,7 @@ succeeded and names what failed; a re-run on a cluster of ``dask scheduler`` and
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -21,7 +22,8 @@ DASK = str(Path(sys.executable).parent / 'dask')
 
 @pytest.fixture
 def dask_cli_cluster(tmp_path: Path) -> Iterator[str]:
-    """A scheduler and two workers, each its own process, on 127.0.0.1 only."""
+    """A scheduler and two workers, each its own process, on 127.0.0.1 only (the
+    scheduler's HTTP server too: ``--no-dashboard`` would still open one on 0.0.0.0)."""
     sched_file = tmp_path / 'scheduler.json'
     procs = [
         subprocess.Popen(
@@ -32,7 +34,8 @@ def dask_cli_cluster(tmp_path: Path) -> Iterator[str]:
                 '127.0.0.1',
                 '--port',
                 '0',
-                '--no-dashboard',
+                '--dashboard-address',
+                '127.0.0.1:0',
                 '--scheduler-file',
                 str(sched_file),
             ],
@@ -97,9 +100,12 @@ def test_failed_unit_is_named_and_a_rerun_runs_only_what_is_missing(
 """
     )
     out = tmp_path / 'out'
-    # the default: an embedded cluster (one worker here), nothing started beforehand
-    assert batch.main([str(study), '--out', str(out), '--workers', '1']) == 1
-    err = capsys.readouterr().err
+    # the default: an embedded cluster (one worker here, its dashboard asked for on
+    # loopback), nothing started beforehand
+    assert batch.main([str(study), '--out', str(out), '--workers', '1', '--dashboard']) == 1
+    said = capsys.readouterr()
+    assert re.search(r'^dashboard: http://127\.0\.0\.1:\d+/status$', said.out, re.M), said.out
+    err = said.err
     assert err.count('\n') == 1 and '1 unit(s) failed, e.g. map:' in err
     done = sorted(p.name for p in (out / 'results').iterdir())
     assert done == ['straps_stiffness=1e+06.json', 'straps_stiffness=2000.json']

@@ -77,7 +77,13 @@ def _interrupt(
     return p, err, kids
 
 
-@pytest.mark.parametrize(('sig', 'code'), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+#: PHRII_FAULTS_SLOW=1 also sends SIGINT to the pool run (SIGTERM is what orphaned the
+#: workers; SIGINT's one line and status are also checked on phrii-indentation)
+SLOW = os.environ.get('PHRII_FAULTS_SLOW') == '1'
+SIGNALS = [(signal.SIGTERM, 143)] + ([(signal.SIGINT, 130)] if SLOW else [])
+
+
+@pytest.mark.parametrize(('sig', 'code'), SIGNALS)
 def test_gap_run_with_a_pool_ends_whole(
     session: Path, tmp_path: Path, sig: signal.Signals, code: int
 ) -> None:

@@ -61,8 +61,9 @@ class UnitError(RuntimeError):
         return self.reason
 
 
-class UnitTimeoutError(RuntimeError):
-    """Raised inside a unit's thread when its time is up."""
+class UnitTimeoutError(BaseException):
+    """Raised inside a unit's thread when its time is up (not an Exception: the tools'
+    own ``except Exception`` for a failed fit must not take it)."""
 
 
 class _PerThread(io.TextIOBase):
