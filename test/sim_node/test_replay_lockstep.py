@@ -105,7 +105,8 @@ def test_a_node_that_cannot_start_is_named_and_nothing_is_left(
     assert proc.returncode == 1
     err = proc.stderr.strip()
     assert len(err.splitlines()) == 1 and 'Traceback' not in err
-    assert 'sim_node exited (2)' in err and 'is not valid YAML' in err, err
+    # read by the replay before the node starts: named at once
+    assert err.startswith(f'phrii-replay: Model config {bad} is not valid YAML'), err
     assert sorted(p.name for p in tmp_path.iterdir()) == ['bad.yaml']
 
 
@@ -171,7 +172,7 @@ def test_sigint_stops_the_node_and_keeps_the_partial_recording(
             proc.kill()
     assert proc.returncode == 130, err
     assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err, err
-    assert 'interrupted; the partial recording is kept in ' in err
+    assert 'interrupted (SIGINT); the partial recording is kept in ' in err
     kept = Path(err.strip().rsplit(' ', 1)[-1])
     assert kept.is_dir() and kept.parent.parent == tmp_path
     assert bagio.read_streams(

@@ -57,11 +57,7 @@ def _records(data: bytes, out: Salvaged, path: Path, top: bool) -> int:
             compression, at = _string(rec, 28)
             (size,) = struct.unpack_from('<Q', rec, at)
             body = rec[at + 8 : at + 8 + size]
-            if compression == 'zstd':
-                import zstandard
-
-                body = zstandard.ZstdDecompressor().decompress(body)
-            elif compression:
+            if compression:  # the replay records uncompressed
                 msg = f'{path}: chunk compression {compression!r} is not supported'
                 raise BagError(msg)
             _records(body, out, path, top=False)
