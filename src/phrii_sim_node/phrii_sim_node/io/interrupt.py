@@ -24,6 +24,7 @@ from typing import ParamSpec
 
 P = ParamSpec('P')
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STUCK_S = 5.0  # [s] longest unwinding after an interrupt before the process is ended
 
 
 class Interrupted(KeyboardInterrupt):
@@ -56,10 +57,15 @@ def end_children(timeout: float = 5.0) -> None:
 
 
 @contextlib.contextmanager
-def interruptible(children: bool = True) -> Iterator[None]:
+def interruptible(
+    children: bool = True, stuck: Callable[[int], None] | None = None
+) -> Iterator[None]:
     """SIGINT and SIGTERM raise :class:`Interrupted` while the block runs (main thread
     only: elsewhere, such as a Dask worker's task thread, nothing is installed). With
-    ``children``, this process's multiprocessing children are ended first."""
+    ``children``, this process's multiprocessing children are ended first, and should
+    the unwinding not end the process within :data:`STUCK_S` seconds (a process pool
+    whose workers were ended can hang in its shutdown), ``stuck(signum)`` is called from
+    a watchdog thread (it should end the process)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -70,6 +76,10 @@ def interruptible(children: bool = True) -> Iterator[None]:
             os._exit(128 + signum)
         if children:
             end_children()
+            if stuck is not None:
+                watchdog = threading.Timer(STUCK_S, stuck, (signum,))
+                watchdog.daemon = True  # an unwinding that ends the process ends it too
+                watchdog.start()
         raise Interrupted(signum)
 
     before = {s: signal.signal(s, handler) for s in SIGNALS}
@@ -89,13 +99,23 @@ def tool_main(
     def wrap(main: Callable[P, int]) -> Callable[P, int]:
         @functools.wraps(main)
         def run(*args: P.args, **kwargs: P.kwargs) -> int:
+            said = threading.Lock()  # one line, from the unwinding or the watchdog
+
+            def stuck(signum: int) -> None:
+                if said.acquire(blocking=False):
+                    name = signal.Signals(signum).name
+                    print(f'{prog}: interrupted ({name}); {note}', file=sys.stderr, flush=True)
+                sys.stderr.flush()
+                os._exit(128 + signum)
+
             try:
-                with interruptible(children):
+                with interruptible(children, stuck):
                     return main(*args, **kwargs)
             except Interrupted as err:
                 # what the tool added on its way out (where a partial output is kept)
-                said = str(err.args[0] if err.args else '').removeprefix(err.name).lstrip('; ')
-                print(f'{prog}: interrupted ({err.name}); {said or note}', file=sys.stderr)
+                extra = str(err.args[0] if err.args else '').removeprefix(err.name).lstrip('; ')
+                if said.acquire(blocking=False):
+                    print(f'{prog}: interrupted ({err.name}); {extra or note}', file=sys.stderr)
                 return err.code
 
         return run
