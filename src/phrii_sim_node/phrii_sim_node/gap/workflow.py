@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -338,6 +339,8 @@ def fit_variant(
 
 
 Job = tuple[tuple[str, ...], dict[str, float], str | None, int]
+T = TypeVar('T')
+R = TypeVar('R')
 
 
 @dataclass
@@ -383,12 +386,34 @@ class _Shared:
         assert job[2] is not None
         return self.score_job((f, job[2], current, misfit_p, seed))
 
+    def map(
+        self, here: Callable[[T], R], there: Callable[[T], R], items: list[T], n_jobs: int
+    ) -> list[R]:
+        """``items`` through ``here`` in this process (``n_jobs`` 1, or a single item) or
+        through ``there`` (the module-level twin that reaches the adopted state) in a
+        forked pool; the runners' warm starts restored after either."""
+        try:
+            if n_jobs <= 1 or len(items) <= 1:
+                return [here(a) for a in items]
+            with self.pool(n_jobs) as pool:
+                return list(pool.map(there, items))
+        finally:
+            self.restore()
+
     def pool(self, n_jobs: int) -> ProcessPoolExecutor:
         """Forked workers that hold this step's state: forking passes it without pickling
         (the runners' warm starts come along); the parent's modules are left untouched."""
         return ProcessPoolExecutor(
             n_jobs, mp_context=mp.get_context('fork'), initializer=_adopt, initargs=(self,)
         )
+
+
+def _unsorted(done: list[R], order: list[int]) -> list[R]:
+    """Results computed in ``order`` (item ``order[k]`` gave ``done[k]``), by item."""
+    out = list(done)
+    for k, i in enumerate(order):
+        out[i] = done[k]
+    return out
 
 
 # set only inside a pool's forked worker process, which serves that one pool's step
@@ -427,18 +452,8 @@ def fit_many(
         return [fit_variant(net, sessions, *j) for j in jobs]
     order = sorted(range(len(jobs)), key=lambda i: _longest_first(jobs[i]))
     shared = _Shared.of(net, sessions)
-    try:
-        if n_jobs <= 1:
-            done = [shared.fit_job(jobs[i]) for i in order]
-        else:
-            with shared.pool(n_jobs) as pool:
-                done = list(pool.map(_fit_job, [jobs[i] for i in order]))
-    finally:
-        shared.restore()
-    out: list[Fit] = [done[0]] * len(jobs)
-    for k, i in enumerate(order):
-        out[i] = done[k]
-    return out
+    done = shared.map(shared.fit_job, _fit_job, [jobs[i] for i in order], n_jobs)
+    return _unsorted(done, order)
 
 
 def refine(
@@ -818,13 +833,7 @@ def score_many(
     after the other they were the serial half of a 136 s session's run."""
     jobs = [(f, e, current, misfit_p, sd) for f, e, sd in zip(fits, effects, seeds, strict=True)]
     shared = _Shared.of(net, sessions)
-    try:
-        if n_jobs <= 1 or len(jobs) <= 1:
-            return [shared.score_job(j) for j in jobs]
-        with shared.pool(n_jobs) as pool:
-            return list(pool.map(_score_job, jobs))
-    finally:
-        shared.restore()
+    return shared.map(shared.score_job, _score_job, jobs, n_jobs)
 
 
 def _round_job(args: tuple[Job, Fit, float, int, int]) -> Candidate:
@@ -855,18 +864,7 @@ def candidates_of(
     order = sorted(range(len(jobs)), key=lambda i: _longest_first(jobs[i]))
     args = [(jobs[i], current, misfit_p, seeds[i], opts.baseline_nfev) for i in order]
     shared = _Shared.of(net, sessions)
-    try:
-        if opts.jobs <= 1:
-            done = [shared.round_job(a) for a in args]
-        else:
-            with shared.pool(opts.jobs) as pool:
-                done = list(pool.map(_round_job, args))
-    finally:
-        shared.restore()
-    out: list[Candidate] = [done[0]] * len(jobs)
-    for k, i in enumerate(order):
-        out[i] = done[k]
-    return out
+    return _unsorted(shared.map(shared.round_job, _round_job, args, opts.jobs), order)
 
 
 def analyse(net: Network, sessions: list[Session], opts: Options | None = None) -> Result:
