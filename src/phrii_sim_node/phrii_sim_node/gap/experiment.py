@@ -136,29 +136,49 @@ def unsafe_under(names: Sequence[str], preds: Sequence[FloatArray]) -> dict[str,
     }
 
 
+def noise_and_rate(sessions: list[Session]) -> tuple[FloatArray, float]:
+    """The sessions' mean per-sample noise (3,) and the first one's mocap rate [Hz]: what a
+    new session of the same set-up would have."""
+    noise = np.mean([s.points.noise_raw for s in sessions], axis=0)
+    mocap_t = sessions[0].points.mocap_t
+    rate = 1.0 / float(np.median(np.diff(mocap_t))) if len(mocap_t) > 1 else 100.0
+    return noise, rate
+
+
+def safe_menu(
+    net: Network, sessions: list[Session], names: Sequence[str], fits: Sequence[Fit]
+) -> tuple[list[tuple[str, ses.Protocol, Session, list[FloatArray]]], list[dict[str, Any]]]:
+    """The menu's protocols at the sessions' noise and mocap rate, each with the design
+    points and every explanation's (``names``, ``fits``) predicted outputs there; and
+    those not proposed (:func:`unsafe_under`): an experiment in which an explanation turns
+    the attachment over would take the plate off such a hand (a 5 kN/m series compliance
+    on another hand made 'vary moment at 2 N' the best separation, 1.3e7, by one rival
+    turning over). A protocol the solver cannot run under an explanation is left out."""
+    noise, rate = noise_and_rate(sessions)
+    ok = []
+    unsafe: list[dict[str, Any]] = []
+    for desc, prot in menu():
+        try:
+            s = design_points(net, prot, noise, rate)
+            preds = [_predict(net, f, s) for f in fits]
+        except SolverError:
+            continue
+        why = unsafe_under(names, preds)
+        if why is not None:
+            unsafe.append({'description': desc, **why})
+        else:
+            ok.append((desc, prot, s, preds))
+    return ok, unsafe
+
+
 def decide(net: Network, sessions: list[Session], res: Result) -> Proposal:
     """The menu protocol that best separates the ambiguous rivals (worst pair counts)."""
     last = res.rounds[-1]
     rivals = [c.fit for c in last.candidates if c.effect in res.ambiguous]
     names = [c.effect for c in last.candidates if c.effect in res.ambiguous]
-    noise = np.mean([s.points.noise_raw for s in sessions], axis=0)
-    mocap_t = sessions[0].points.mocap_t
-    rate = 1.0 / float(np.median(np.diff(mocap_t))) if len(mocap_t) > 1 else 100.0
     scored = []
-    unsafe: list[dict[str, str]] = []
-    for desc, prot in menu():
-        try:
-            s = design_points(net, prot, noise, rate)
-            preds = [_predict(net, f, s) for f in rivals]
-        except SolverError:
-            continue
-        # an experiment in which a rival turns the attachment over is not proposed: on
-        # such a hand the plate would come off (a 5 kN/m series compliance on another hand
-        # made 'vary moment at 2 N' the best separation, 1.3e7, by one rival turning over)
-        why = unsafe_under(names, preds)
-        if why is not None:
-            unsafe.append({'description': desc, **why})
-            continue
+    safe, unsafe = safe_menu(net, sessions, names, rivals)
+    for desc, prot, s, preds in safe:
         sep = min(separation(a, b, s) for i, a in enumerate(preds) for b in preds[i + 1 :])
         scored.append((sep, desc, prot))
     if not scored:
@@ -359,21 +379,9 @@ def next_session(net: Network, sessions: list[Session], res: Result) -> Proposal
         )
     every = [*names, NULL]
     fits = [*(c.fit for c in lead), res.baseline]
-    noise = np.mean([s.points.noise_raw for s in sessions], axis=0)
-    mocap_t = sessions[0].points.mocap_t
-    rate = 1.0 / float(np.median(np.diff(mocap_t))) if len(mocap_t) > 1 else 100.0
     scored = []
-    unsafe: list[dict[str, Any]] = []
-    for desc, prot in menu():
-        try:
-            s = design_points(net, prot, noise, rate)
-            preds = [_predict(net, f, s) for f in fits]
-        except SolverError:
-            continue
-        why = unsafe_under(every, preds)
-        if why is not None:
-            unsafe.append({'description': desc, **why})
-            continue
+    safe, unsafe = safe_menu(net, sessions, every, fits)
+    for desc, prot, s, preds in safe:
         pairs = {
             f'{every[i]} / {every[j]}': separation_beyond(preds[i], preds[j], s)
             for i in range(len(every))
@@ -412,7 +420,7 @@ def next_session(net: Network, sessions: list[Session], res: Result) -> Proposal
         )
     sep, _, desc, one, times, pairs = scored[0]
     prot = repeated(one, times)
-    s = design_points(net, prot, noise, rate)
+    s = design_points(net, prot, *noise_and_rate(sessions))
     preds = [_predict(net, f, s) for f in fits]
     # the null as the sessions so far fitted it: the baseline and its discrepancy term
     preds[-1] = with_term(preds[-1], discrepancy_of(res.baseline, sessions), s)
