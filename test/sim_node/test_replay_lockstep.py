@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import os
 from pathlib import Path
 
 import pytest
@@ -45,6 +46,11 @@ def _burn() -> list[subprocess.Popen]:  # type: ignore[type-arg]
     return [subprocess.Popen([sys.executable, '-c', 'while True: pass'])]
 
 
+#: PHRII_FAULTS_SLOW=1 also runs the replay under CPU load (two lockstep runs, about 15 s)
+SLOW = os.environ.get('PHRII_FAULTS_SLOW') == '1'
+
+
+@pytest.mark.skipif(not SLOW, reason='two lockstep runs, one under load: PHRII_FAULTS_SLOW=1')
 def test_two_lockstep_runs_one_under_load_give_the_same_bag(
     tmp_path: Path, ros_env: dict[str, str]
 ) -> None:
