@@ -5,11 +5,11 @@ each one line, nothing left running, nothing recorded lost."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
-import os
 from pathlib import Path
 
 import pytest
