@@ -253,9 +253,6 @@ def augmented_doc(
     (``materials.NAME.modulus_scale`` factors of a dorsum map), those moduli scaled first."""
     doc = load_yaml(Path(config_path).read_text())
     out = unshared(doc)
-    for path, v in (calibration or {}).items():
-        m = out['materials'][path.split('.')[1]]
-        m['modulus_pa'] = [float(x) * v for x in m['modulus_pa']]
     if subject is not None:
         out = write_geometry(out, subject)
         # the anatomy's priors (what was not measured) are this model's too
@@ -266,7 +263,11 @@ def augmented_doc(
                 out['priors'][pr.name] = pr.as_dict()
     final = res.final
     fr = param_report(final)
+    # the map's calibration and the re-fitted multipliers, baked in together
+    scales = dict(calibration or {})
     for path, v in final.prior_values().items():
+        scales[path] = scales.get(path, 1.0) * v
+    for path, v in scales.items():
         parts = path.split('.')
         if parts[0] == 'materials':
             m = out['materials'][parts[1]]
@@ -446,11 +447,7 @@ def _next_lines(ne: dict[str, Any]) -> list[str]:
                 f'{tell["standard_error_deg"]:.3f} | {t["confirmed_if"]} | {t["rejected_if"]} |'
             )
     lines += ['']
-    lines += [
-        not_proposed_line(u, ne.get('safe_rotation_deg'))
-        for u in ne.get('not_proposed', [])
-        if 'description' in u and 'longer_than_s' not in u
-    ]
+    lines += [not_proposed_line(u, ne.get('safe_rotation_deg')) for u in ne.get('not_proposed', [])]
     lines.append('')
     return lines
 
