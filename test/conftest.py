@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -44,3 +45,35 @@ def ros_env() -> dict[str, str]:
 @pytest.fixture(scope='session')
 def repo() -> Path:
     return REPO
+
+
+def children(pid: int) -> list[int]:
+    """The process ids of ``pid``'s children (every thread's), from /proc."""
+    kids: list[int] = []
+    for task in Path(f'/proc/{pid}/task').glob('*'):
+        try:
+            kids += [int(k) for k in (task / 'children').read_text().split()]
+        except OSError:
+            continue
+    return kids
+
+
+def alive(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+def stop_processes(procs: list[subprocess.Popen[bytes]]) -> None:
+    """Terminate ``procs`` last first (Dask workers before their scheduler, which is
+    there to take their goodbye), killing any that do not end within 10 s."""
+    for p in procs[::-1]:
+        p.terminate()
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import stop_processes
 from phrii_sim_node.cli import batch, units
 from phrii_sim_node.cli import gap as gap_cli
 from phrii_sim_node.study.spec import parse_units
@@ -38,16 +39,6 @@ def _env(tmp: Path | None = None) -> dict[str, str]:
     return e
 
 
-def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
-    for p in procs[::-1]:  # workers first, while their scheduler takes their goodbye
-        p.terminate()
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-
-
 @pytest.fixture
 def scheduler(tmp_path: Path) -> Iterator[tuple[Path, list[subprocess.Popen[bytes]]]]:
     """A ``dask scheduler`` on 127.0.0.1 only (its HTTP server too), by scheduler file."""
@@ -62,7 +53,7 @@ def scheduler(tmp_path: Path) -> Iterator[tuple[Path, list[subprocess.Popen[byte
         assert f.exists(), 'the scheduler never wrote its file'
         yield f, procs
     finally:
-        _stop(procs)
+        stop_processes(procs)
 
 
 def _dead_pid() -> int:

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from conftest import stop_processes
 from phrii_sim_node.cli import batch
 
 from .conftest import MAP, env
@@ -76,15 +77,8 @@ def dask_cli_cluster(tmp_path: Path) -> Iterator[str]:
             c.wait_for_workers(2, timeout=60)
         yield address
     finally:
-        # workers first, while their scheduler is there to take their goodbye (all at once,
-        # a worker waits ~10 s for a scheduler that is gone)
-        for p in procs[::-1]:
-            p.terminate()
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        # workers first (all at once, a worker waits ~10 s for a scheduler that is gone)
+        stop_processes(procs)
 
 
 def test_failed_unit_is_named_and_a_rerun_runs_only_what_is_missing(

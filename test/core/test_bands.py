@@ -24,6 +24,8 @@ from phrii_sim_node.core.solvers import History, solve_steady
 from phrii_sim_node.io.config import load_network
 from phrii_sim_node.io.stiffness_map import read_map_spread
 
+from .montecarlo import drawn_models
+
 REPO = Path(__file__).resolve().parents[2]
 PRE = {'pretension:proximal_strap': 5.0, 'pretension:distal_strap': 5.0}
 N = 1000
@@ -55,27 +57,10 @@ def setup(kind: str) -> tuple[Model, un.Sources]:
     return model, un.build_sources(model, settings)
 
 
-def draws(model: Model, srcs: un.Sources) -> tuple[list[Model], np.ndarray]:
-    """N seeded draws of every source: the model compiled at the drawn multipliers (on
-    the nominal overrides) and the input offsets."""
-    rng = np.random.default_rng(2028)
-    sig = np.array([s.sigma for s in srcs.sources])
-    z = rng.standard_normal((N, len(sig))) * sig
-    models = []
-    for row in z:
-        ov = dict(srcs.base_overrides)
-        for s, zj in zip(srcs.sources, row, strict=True):
-            if s.overrides is not None:
-                for k, v in s.overrides(float(zj)).items():
-                    ov[k] = ov.get(k, 1.0) * v
-        models.append(compile_model(model.network, ov))
-    return models, z
-
-
 @pytest.mark.parametrize('kind', ['shipped', 'map'])
 def test_trusted_bands_agree_with_monte_carlo(kind: str) -> None:
     model, srcs = setup(kind)
-    models, z = draws(model, srcs)
+    models, z = drawn_models(model, srcs, N, 2028)
     idx = [model.input_index(s.input) if s.input else -1 for s in srcs.sources]
     trusted, failures = [], []
     for torque in LOADS:

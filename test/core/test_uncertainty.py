@@ -20,6 +20,8 @@ from phrii_sim_node.io.config import load_network
 from phrii_sim_node.io.stiffness_map import read_map_spread
 from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
 
+from .montecarlo import drawn_models
+
 REPO = Path(__file__).resolve().parents[2]
 MAP = REPO / 'config' / 'dorsum_map_example.yaml'
 PRE = {'pretension:proximal_strap': 5.0, 'pretension:distal_strap': 5.0}
@@ -166,18 +168,7 @@ class MonteCarlo:
 def monte_carlo(calibrated: tuple[Model, un.Sources]) -> MonteCarlo:
     """N_MC seeded draws of every source, one compiled model per draw."""
     model, srcs = calibrated
-    rng = np.random.default_rng(16)
-    sig = np.array([s.sigma for s in srcs.sources])
-    z = rng.standard_normal((N_MC, len(sig))) * sig
-    models = []
-    for row in z:
-        ov = dict(srcs.base_overrides)
-        for s, zj in zip(srcs.sources, row, strict=True):
-            if s.overrides is not None:
-                for k, v in s.overrides(float(zj)).items():
-                    ov[k] = ov.get(k, 1.0) * v
-        models.append(compile_model(model.network, ov))
-    return MonteCarlo(models, z)
+    return MonteCarlo(*drawn_models(model, srcs, N_MC, 16))
 
 
 def coverage(

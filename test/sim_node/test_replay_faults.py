@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from conftest import alive, children
 
 BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[2]
@@ -55,24 +56,6 @@ def test_a_full_disk_stops_the_replay_naming_the_file(
     assert list(full_disk.iterdir()) == []  # the disk is as full as before: nothing kept
 
 
-def _children(pid: int) -> list[int]:
-    kids: list[int] = []
-    for task in Path(f'/proc/{pid}/task').glob('*'):
-        try:
-            kids += [int(k) for k in (task / 'children').read_text().split()]
-        except OSError:
-            continue
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != 'Z'
-
-
 @pytest.mark.skipif(not SLOW, reason='a killed replay and its recovery: PHRII_FAULTS_SLOW=1')
 def test_a_killed_replay_leaves_a_recoverable_recording(
     tmp_path: Path, ros_env: dict[str, str]
@@ -86,7 +69,7 @@ def test_a_killed_replay_leaves_a_recoverable_recording(
     kids: list[int] = []
     # recording under way: chunks are on disk (the 64 KiB or 0.5 s flush), more to come
     while p.poll() is None and time.monotonic() < deadline:
-        kids = _children(p.pid) or kids
+        kids = children(p.pid) or kids
         files = list(tmp_path.glob('.est.rec-*/bag/*.mcap'))
         if files and files[0].stat().st_size > 20_000:
             break
@@ -96,9 +79,9 @@ def test_a_killed_replay_leaves_a_recoverable_recording(
     p.stderr.close()  # type: ignore[union-attr]
     assert kids, 'the replay never started its node'
     stop = time.monotonic() + 10
-    while any(_alive(k) for k in kids) and time.monotonic() < stop:
+    while any(alive(k) for k in kids) and time.monotonic() < stop:
         time.sleep(0.05)
-    assert not [k for k in kids if _alive(k)], 'sim_node outlived the killed replay'
+    assert not [k for k in kids if alive(k)], 'sim_node outlived the killed replay'
     (left,) = tmp_path.glob('.est.rec-*')
 
     # the next replay into the same output names it (and here stops at a bad option)

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from conftest import alive, children
 from phrii_sim_node.cli import gap as gap_cli
 
 BIN = Path(sys.executable).parent
@@ -35,24 +36,6 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d / 'bag'
 
 
-def _children(pid: int) -> list[int]:
-    kids: list[int] = []
-    for task in Path(f'/proc/{pid}/task').glob('*'):
-        try:
-            kids += [int(k) for k in (task / 'children').read_text().split()]
-        except OSError:
-            continue
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != 'Z'
-
-
 def _earlier(out: Path) -> dict[str, bytes]:
     """An earlier run's folder: what it holds, to compare after."""
     out.mkdir()
@@ -71,7 +54,7 @@ def _interrupt(
         assert p.poll() is None, p.communicate()
         assert time.monotonic() < deadline, 'never became ready'
         time.sleep(0.02)
-    kids = _children(p.pid)
+    kids = children(p.pid)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     return p, err, kids
@@ -91,15 +74,15 @@ def test_gap_run_with_a_pool_ends_whole(
     before = _earlier(out)
     argv = [str(BIN / 'phrii-gap'), 'run', '--measured', str(session), '--out', str(out)]
     argv += ['--jobs', '2', '--no-sensitivity']
-    p, err, kids = _interrupt(argv, sig, lambda p: len(_children(p.pid)) >= 2)
+    p, err, kids = _interrupt(argv, sig, lambda p: len(children(p.pid)) >= 2)
     assert p.returncode == code, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f'phrii-gap: interrupted ({sig.name})'), err
     assert len(kids) >= 2
     deadline = time.monotonic() + 10
-    while any(_alive(k) for k in kids) and time.monotonic() < deadline:
+    while any(alive(k) for k in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not [k for k in kids if _alive(k)], 'pool workers left running'
+    assert not [k for k in kids if alive(k)], 'pool workers left running'
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(q.name for q in tmp_path.iterdir()) == ['gap']  # no hidden folder left
 
