@@ -27,7 +27,7 @@ from phrii_sim_node.study.spec import parse_units
 from .conftest import REPO
 
 BIN = Path(sys.executable).parent
-#: PHRII_FAULTS_SLOW=1 also runs each unit of the two-thread worker alone to compare
+#: PHRII_FAULTS_SLOW=1 runs the study on a real scheduler and a two-thread worker
 SLOW = os.environ.get('PHRII_FAULTS_SLOW') == '1'
 
 
@@ -101,6 +101,9 @@ def _alone(bag: Path, out: Path, capsys: pytest.CaptureFixture[str]) -> tuple[di
     return rep, said
 
 
+@pytest.mark.skipif(
+    not SLOW, reason='a real scheduler and a two-thread worker (about 30 s): PHRII_FAULTS_SLOW=1'
+)
 def test_a_study_as_users_run_it(
     tmp_path: Path,
     scheduler: tuple[Path, list[subprocess.Popen[bytes]]],
@@ -160,11 +163,11 @@ def test_a_study_as_users_run_it(
         assert [s['name'] for s in got_rep['sessions']] == [bag.name], uid
         message = res[uid]['result']['message']
         assert len(message.splitlines()) == 1  # its own output only
-        if SLOW:  # and the very answer each gives run alone
-            ref, said = _alone(bag, tmp_path / f'alone-{uid}', capsys)
-            got_rep.pop('run_time_s')
-            assert got_rep == ref, uid
-            assert message.split('; report in')[0] == said.split('; report in')[0]
+        # and the very answer each gives run alone
+        ref, said = _alone(bag, tmp_path / f'alone-{uid}', capsys)
+        got_rep.pop('run_time_s')
+        assert got_rep == ref, uid
+        assert message.split('; report in')[0] == said.split('; report in')[0]
 
     # a failed unit is a failed task on the cluster (red on its dashboard), and so is a
     # unit over its time limit
