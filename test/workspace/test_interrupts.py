@@ -87,6 +87,27 @@ def test_gap_run_with_a_pool_ends_whole(
     assert sorted(q.name for q in tmp_path.iterdir()) == ['gap']  # no hidden folder left
 
 
+UNREGISTERED = """
+import os, sys, time
+from phrii_sim_node.io.interrupt import end_children
+pid = os.fork()  # as a pool worker forked the instant before the handler ran
+if pid == 0:
+    while True:
+        time.sleep(1)
+print(pid, flush=True)
+end_children(timeout=2.0)
+"""
+
+
+def test_a_child_multiprocessing_has_not_registered_is_ended_too() -> None:
+    # left running, it holds the tool's stderr open and waits for its pool for ever
+    p = subprocess.run(
+        [sys.executable, '-c', UNREGISTERED], capture_output=True, text=True, timeout=30
+    )
+    assert p.returncode == 0, p.stderr
+    assert not alive(int(p.stdout.split()[0]))
+
+
 def test_sim_sweep_ends_whole_on_sigterm(tmp_path: Path) -> None:
     out = tmp_path / 'sweep'
     out.mkdir()

@@ -18,7 +18,9 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from types import FrameType
 from typing import ParamSpec
 
@@ -43,17 +45,48 @@ class Interrupted(KeyboardInterrupt):
         return signal.Signals(self.signum).name
 
 
+def child_pids() -> list[int]:
+    """This process's child processes (every thread's), from ``/proc``."""
+    pids: list[int] = []
+    for task in Path('/proc/self/task').glob('*'):
+        with contextlib.suppress(OSError, ValueError):
+            pids += [int(k) for k in (task / 'children').read_text().split()]
+    return pids
+
+
+def _running(pid: int) -> bool:
+    """``pid`` exists and is not a zombie (read without reaping it)."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] != 'Z'
+    except (OSError, IndexError):
+        return False
+
+
 def end_children(timeout: float = 5.0) -> None:
-    """End this process's multiprocessing children (SIGTERM, then SIGKILL)."""
+    """End this process's children (SIGTERM, then SIGKILL): multiprocessing's, and any
+    other, such as a worker forked the instant before the signal's handler ran, which
+    multiprocessing has not yet registered (left running, it would wait for its pool's
+    queue for ever, holding the tool's stdout and stderr open)."""
     kids = mp.active_children()
+    known = {k.pid for k in kids}
+    others = [pid for pid in child_pids() if pid not in known]
     for k in kids:
         with contextlib.suppress(Exception):
             k.terminate()
+    for pid in others:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGTERM)
     for k in kids:
         k.join(timeout)
         if k.is_alive():
             k.kill()
             k.join(timeout)
+    deadline = time.monotonic() + timeout
+    while (left := [pid for pid in others if _running(pid)]) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for pid in left:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
 
 
 @contextlib.contextmanager
