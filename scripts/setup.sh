@@ -78,6 +78,8 @@ done
 h=$(cat "$STAMPS"/requirements "$STAMPS"/phrii_msgs "$STAMPS"/phrii_sim_node "$STAMPS"/phrii_indentation | sha256sum | cut -d' ' -f1)
 if stale bytecode "$h"; then
   say 'compiling bytecode'
-  "$VENV/bin/python" -m compileall -q -j 0 "$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" >/dev/null 2>&1 || true
+  # (not the build and lint tools, nor the libraries' own tests: 12 s for all, 7 s without)
+  "$VENV/bin/python" -m compileall -q -j 0 -x '/(pip|setuptools|mypy|mypyc|docutils|scikit_build_core|cmake)/|/tests?/' \
+    "$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" >/dev/null 2>&1 || true
   echo "$h" > "$STAMPS/bytecode"
 fi

@@ -48,6 +48,15 @@ def test_a_reused_gap_folder_keeps_nothing_of_the_earlier_run(tmp_path: Path) ->
     assert rep['selected'] == []
     assert not (out / 'augmented_model.yaml').exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ['T.yaml', 'bag', 'gap', 'mini.yaml']
+    # the figures (the gap tests elsewhere run with --no-plots), each linked from report.md
+    figures = ['gap_conditions.png', 'gap_fit.png', 'gap_residuals.png']
+    assert sorted(p.name for p in out.glob('*.png')) == figures
+    assert all((out / f).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' for f in figures)
+    md = (out / 'report.md').read_text()
+    assert all(f'![{f}]({f})' in md for f in figures)
+    # --no-plots: none, and none linked
+    assert gap_cli.main([*run, '--no-plots']) == 0
+    assert not list(out.glob('*.png')) and '.png' not in (out / 'report.md').read_text()
 
 
 def test_a_folder_with_other_files_is_refused_before_the_work(

@@ -43,12 +43,14 @@ JOBS_1 = bool(os.environ.get('PYTEST_XDIST_WORKER'))
 def run(
     bags: Sequence[Path], out: Path, extra: Sequence[str] = ('--no-sensitivity',)
 ) -> dict[str, Any]:
-    """``phrii-gap run`` on the bags; the report with '_out' added."""
+    """``phrii-gap run`` on the bags, without figures (test/fileio checks them); the
+    report with '_out' added."""
     measured = [a for b in bags for a in ('--measured', str(b))]
     # pytest-xdist already keeps both cores busy: one process per run (the pool is
     # run by the ambiguous case's first run), so no core runs two fits, no fit waits on IPC
     jobs = ['--jobs', '1'] if JOBS_1 and '--jobs' not in extra else []
-    assert cli.main(['run', *measured, '--out', str(out), *jobs, *extra]) == 0
+    argv = ['run', *measured, '--out', str(out), '--no-plots', *jobs, *extra]
+    assert cli.main(argv) == 0
     rep: dict[str, Any] = json.loads((out / 'report.json').read_text())
     rep['_out'] = str(out)
     return rep

@@ -156,7 +156,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         }
     rep = build_report(net, sessions, res, str(config), aug_name, extra)
     with output_folder(args.out, RUN_OWNS, 'phrii-gap run') as tmp:
-        write_outputs(tmp, rep, sessions, res, aug, files)
+        write_outputs(tmp, rep, sessions, res, aug, files, plots=not args.no_plots)
     found = {
         'named': ', '.join(res.selected),
         'ambiguous': 'ambiguous: ' + ', '.join(res.ambiguous),
@@ -327,6 +327,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument('--pick', help='effect to select when the result is ambiguous')
     r.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))
     r.add_argument('--no-sensitivity', action='store_true', help='skip the widened-prior refits')
+    r.add_argument(
+        '--no-plots', action='store_true', help='write no figures (saves 1-2 s a run in studies)'
+    )
     r.add_argument(
         '--anatomy',
         help="the subject's measured anatomy (hand scale, plate and strap centres; "

@@ -10,6 +10,9 @@ curve) outside the blends. One-sided curves model contact (zero force for
 
 from __future__ import annotations
 
+import bisect
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,6 +135,14 @@ def series(curves: list[PiecewiseLinear]) -> PiecewiseLinear:
     kinks at the union of the elements' kink forces; the combined curve F(x) is
     returned (paper §2.1.2: elastic parts combined in series).
     """
+    return _series(tuple(curves))
+
+
+@functools.lru_cache(maxsize=4096)
+def _series(curves: tuple[PiecewiseLinear, ...]) -> PiecewiseLinear:
+    # memoised: a fit's finite differences move one parameter at a time, so most of a
+    # network's chains recur (plain floats: the same operations as value_at_kinks and
+    # inverse_at, so the same curve bit for bit)
     if not curves:
         msg = 'series() needs at least one element'
         raise ConfigError(msg)
@@ -142,22 +153,28 @@ def series(curves: list[PiecewiseLinear]) -> PiecewiseLinear:
         if c.k[0] <= 0.0:
             msg = 'series elements need a positive initial stiffness'
             raise ConfigError(msg)
-    forces = sorted({float(f) for c in curves for f in c.value_at_kinks()})
+    at_kinks = []
+    for c in curves:
+        f = [0.0]
+        for j in range(1, len(c.x)):
+            f.append(f[-1] + c.k[j - 1] * (c.x[j] - c.x[j - 1]))
+        at_kinks.append(f)
+    forces = sorted({f for fk in at_kinks for f in fk})
     # kinks of different elements that coincide (to rounding) are one kink
     kink_forces = [forces[0]]
     for f in forces[1:]:
         if f - kink_forces[-1] > 1e-12 * max(1.0, abs(f)):
             kink_forces.append(f)
-    xs = [sum(c.inverse_at(f) for c in curves) for f in kink_forces]
-    # slope after each kink: 1 / sum of compliances of the segments just above it
-    ks = []
+    xs, ks = [], []
     for f in kink_forces:
-        compliance = 0.0
-        for c in curves:
-            fk = c.value_at_kinks()
-            j = int(np.searchsorted(fk, f, side='right')) - 1
-            compliance += 1.0 / c.k[j] if c.k[j] > 0 else np.inf
-        ks.append(0.0 if not np.isfinite(compliance) else 1.0 / compliance)
+        x, compliance = 0.0, 0.0
+        for c, fk in zip(curves, at_kinks, strict=True):
+            j = max(bisect.bisect_right(fk, f) - 1, 0)
+            x += c.x[j] if c.k[j] == 0.0 else c.x[j] + (f - fk[j]) / c.k[j]
+            # slope after each kink: 1 / sum of compliances of the segments just above it
+            compliance += 1.0 / c.k[j] if c.k[j] > 0 else math.inf
+        xs.append(x)
+        ks.append(0.0 if not math.isfinite(compliance) else 1.0 / compliance)
     return PiecewiseLinear(tuple(xs), tuple(ks))
 
 

@@ -596,10 +596,12 @@ def write_outputs(
     res: Result,
     augmented: dict[str, Any] | None,
     files: dict[str, str],
+    plots: bool = True,
 ) -> None:
-    """Write figures, extra files, the config, report.md and report.json (last)."""
+    """Write figures (unless not ``plots``), extra files, the config, report.md and
+    report.json (last)."""
     outdir.mkdir(parents=True, exist_ok=True)
-    figures = _plots(outdir, sessions, res)
+    figures = _plots(outdir, sessions, res) if plots else []
     for name, text in files.items():
         write_text_atomic(outdir / name, text)
     if augmented is not None:
