@@ -153,12 +153,12 @@ def _series(curves: tuple[PiecewiseLinear, ...]) -> PiecewiseLinear:
         if c.k[0] <= 0.0:
             msg = 'series elements need a positive initial stiffness'
             raise ConfigError(msg)
-    at_kinks = []
+    at_kinks: list[list[float]] = []
     for c in curves:
-        f = [0.0]
+        fc = [0.0]
         for j in range(1, len(c.x)):
-            f.append(f[-1] + c.k[j - 1] * (c.x[j] - c.x[j - 1]))
-        at_kinks.append(f)
+            fc.append(fc[-1] + c.k[j - 1] * (c.x[j] - c.x[j - 1]))
+        at_kinks.append(fc)
     forces = sorted({f for fk in at_kinks for f in fk})
     # kinks of different elements that coincide (to rounding) are one kink
     kink_forces = [forces[0]]
