@@ -15,6 +15,7 @@ Bad input ends with one line on stderr and exit status 1; nothing is half-writte
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import sys
@@ -47,6 +48,7 @@ from ..gap.synth import (
 )
 from ..gap.truth.subject import draw_subject, subject_doc
 from ..gap.workflow import Options, analyse, anatomy_sensitivity
+from ..io.background import Background
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
 from ..io.interrupt import tool_main
@@ -70,8 +72,18 @@ def load_sessions(net: Network, bags: Sequence[str]) -> list[Session]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from ..gap.report import load_matplotlib
+
+    # the figures are drawn in a process forked now: matplotlib's import (about 0.9 s)
+    # runs beside the reading and the baseline fit, the drawing beside what follows the fit
+    with contextlib.ExitStack() as stack:
+        figures = None if args.no_plots else stack.enter_context(Background(load_matplotlib))
+        return _run(args, figures)
+
+
+def _run(args: argparse.Namespace, figures: Background | None) -> int:
     from ..gap.experiment import decide, next_session, write_protocol
-    from ..gap.report import augmented_doc, build_report, write_outputs
+    from ..gap.report import augmented_doc, build_report, draw_figures, figure_data, write_outputs
 
     t0 = time.perf_counter()
     check_replaceable(args.out, RUN_OWNS, 'phrii-gap run')  # before the fit, not after it
@@ -107,6 +119,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     res = analyse(
         net, sessions, Options(jobs=args.jobs, pick=args.pick, sensitivity=not args.no_sensitivity)
     )
+    if figures is not None:
+        figures.submit(draw_figures, figure_data(sessions, res))
     files: dict[str, str] = {}
     extra: dict[str, Any] = {}
     if subject is not None:
@@ -156,7 +170,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         }
     rep = build_report(net, sessions, res, str(config), aug_name, extra)
     with output_folder(args.out, RUN_OWNS, 'phrii-gap run') as tmp:
-        write_outputs(tmp, rep, sessions, res, aug, files, plots=not args.no_plots)
+        write_outputs(tmp, rep, aug, files, None if figures is None else figures.result())
     found = {
         'named': ', '.join(res.selected),
         'ambiguous': 'ambiguous: ' + ', '.join(res.ambiguous),

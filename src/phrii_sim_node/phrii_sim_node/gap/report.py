@@ -4,6 +4,7 @@ model config (a complete network YAML the live node loads)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -14,7 +15,7 @@ from numpy.typing import NDArray
 
 from ..core.anatomy import write_geometry
 from ..core.network import Network
-from ..io.yamlio import dump_yaml, load_yaml, unshared, write_text_atomic
+from ..io.yamlio import dump_yaml, load_yaml, unshared, write_atomic, write_text_atomic
 from . import catalogue
 from .fit import Fit, Session, param_report
 from .runner import CHANNELS
@@ -304,45 +305,93 @@ def augmented_doc(
     return dict(out)
 
 
-def _plots(outdir: Path, sessions: list[Session], res: Result) -> list[str]:
+#: the figures :func:`draw_figures` draws, in the order report.md shows them
+FIGURES = ('gap_fit.png', 'gap_residuals.png', 'gap_conditions.png')
+
+
+def figure_data(sessions: list[Session], res: Result) -> dict[str, Any]:
+    """What :func:`draw_figures` plots, as plain arrays (it may run in another process)."""
+    base, final = res.baseline, res.final
+    tab = _condition_table(base, final, sessions)
+    return {
+        'points': [
+            {
+                'torque': s.points.torque,
+                'pretension': s.points.pretension,
+                'hold': np.array(s.points.kind) == 'hold',
+                'y': s.points.y,
+                't': s.points.t,
+            }
+            for s in sessions
+        ],
+        'base_pred': list(base.pred),
+        'final_pred': list(final.pred),
+        'base_z': base.z,
+        'final_z': final.z,
+        'conditions': [
+            (f'{e["condition"]}: {b["bin"]}', b['heldout_rms_before'], b['heldout_rms_after'])
+            for e in tab
+            if e['channel'] == 'rotation_rad'
+            for b in e['bins']
+        ],
+    }
+
+
+def load_matplotlib() -> Any:
+    """matplotlib's pyplot on the Agg (file) backend."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    files = []
-    base, final = res.baseline, res.final
+    return plt
+
+
+def draw_figures(data: dict[str, Any]) -> dict[str, bytes]:
+    """The report's figures ({file name: PNG}) from :func:`figure_data`."""
+    import io
+
+    plt = load_matplotlib()
+
+    files: dict[str, bytes] = {}
+
+    def save(fig: Any, name: str) -> None:
+        buf = io.BytesIO()
+        fig.savefig(buf, format='png', dpi=90)
+        plt.close(fig)
+        files[name] = buf.getvalue()
+
     labels = ['rotation [mrad]', 'x [mm]', 'y [mm]']
     # measurement, baseline and augmented model against moment, per pretension
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    for s_i, s in enumerate(sessions):
-        p = s.points
+    for s_i, p in enumerate(data['points']):
         for c in range(3):
             ax = axes[c]
-            for lv in sorted(set(np.round(p.pretension, 1))):
-                m = np.isclose(np.round(p.pretension, 1), lv) & (np.array(p.kind) == 'hold')
-                o = np.argsort(p.torque[m])
+            for lv in sorted(set(np.round(p['pretension'], 1))):
+                m = np.isclose(np.round(p['pretension'], 1), lv) & p['hold']
+                o = np.argsort(p['torque'][m])
                 line = ax.plot(
-                    p.torque[m][o],
-                    1e3 * p.y[m, c][o],
+                    p['torque'][m][o],
+                    1e3 * p['y'][m, c][o],
                     'o',
                     ms=3,
                     label=f'measured {lv:g} N' if s_i == 0 else None,
                 )[0]
+                first = c == 0 and lv == min(p['pretension'].round(1))
                 ax.plot(
-                    p.torque[m][o],
-                    1e3 * base.pred[s_i][m, c][o],
+                    p['torque'][m][o],
+                    1e3 * data['base_pred'][s_i][m, c][o],
                     ':',
                     color=line.get_color(),
-                    label='baseline' if c == 0 and lv == min(p.pretension.round(1)) else None,
+                    label='baseline' if first else None,
                 )
                 ax.plot(
-                    p.torque[m][o],
-                    1e3 * final.pred[s_i][m, c][o],
+                    p['torque'][m][o],
+                    1e3 * data['final_pred'][s_i][m, c][o],
                     '-',
                     color=line.get_color(),
                     lw=1,
-                    label='augmented' if c == 0 and lv == min(p.pretension.round(1)) else None,
+                    label='augmented' if first else None,
                 )
             ax.set_xlabel('MCP moment [N m]')
             ax.set_ylabel(labels[c])
@@ -353,32 +402,22 @@ def _plots(outdir: Path, sessions: list[Session], res: Result) -> list[str]:
         'baseline (dotted), augmented (solid)'
     )
     fig.tight_layout()
-    fig.savefig(outdir / 'gap_fit.png', dpi=90)
-    plt.close(fig)
-    files.append('gap_fit.png')
+    save(fig, 'gap_fit.png')
     # residuals before and after, against time
     fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
-    t_all = np.concatenate([s.points.t + 1e3 * i for i, s in enumerate(sessions)])
+    t_all = np.concatenate([p['t'] + 1e3 * i for i, p in enumerate(data['points'])])
     for c in range(3):
-        axes[c].plot(t_all, base.z.reshape(-1, 3)[:, c], '.', ms=3, label='baseline')
-        axes[c].plot(t_all, final.z.reshape(-1, 3)[:, c], '.', ms=3, label='augmented')
+        axes[c].plot(t_all, data['base_z'].reshape(-1, 3)[:, c], '.', ms=3, label='baseline')
+        axes[c].plot(t_all, data['final_z'].reshape(-1, 3)[:, c], '.', ms=3, label='augmented')
         axes[c].axhspan(-2, 2, color='0.9')
         axes[c].set_ylabel(f'{CHANNELS[c]} [sigma]')
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel('time [s]')
     fig.suptitle('Residuals in units of the measurement noise (band: +-2 sigma)')
     fig.tight_layout()
-    fig.savefig(outdir / 'gap_residuals.png', dpi=90)
-    plt.close(fig)
-    files.append('gap_residuals.png')
+    save(fig, 'gap_residuals.png')
     # held-out error per condition
-    tab = _condition_table(base, final, sessions)
-    rows = [
-        (f'{e["condition"]}: {b["bin"]}', b['heldout_rms_before'], b['heldout_rms_after'])
-        for e in tab
-        if e['channel'] == 'rotation_rad'
-        for b in e['bins']
-    ]
+    rows = data['conditions']
     fig, ax = plt.subplots(figsize=(8, 0.3 * len(rows) + 1.5))
     y = np.arange(len(rows))
     ax.barh(y + 0.2, [r[1] for r in rows], 0.4, label='baseline')
@@ -388,9 +427,7 @@ def _plots(outdir: Path, sessions: list[Session], res: Result) -> list[str]:
     ax.set_xlabel('held-out rms of the rotation residual [sigma]')
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(outdir / 'gap_conditions.png', dpi=90)
-    plt.close(fig)
-    files.append('gap_conditions.png')
+    save(fig, 'gap_conditions.png')
     return files
 
 
@@ -592,16 +629,16 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
 def write_outputs(
     outdir: Path,
     rep: dict[str, Any],
-    sessions: list[Session],
-    res: Result,
     augmented: dict[str, Any] | None,
     files: dict[str, str],
-    plots: bool = True,
+    figures: dict[str, bytes] | None = None,
 ) -> None:
-    """Write figures (unless not ``plots``), extra files, the config, report.md and
-    report.json (last)."""
+    """Write the figures ({name: PNG}, from :func:`draw_figures`; none if None), extra
+    files, the config, report.md and report.json (last)."""
     outdir.mkdir(parents=True, exist_ok=True)
-    figures = _plots(outdir, sessions, res) if plots else []
+    figures = figures or {}
+    for name, png in figures.items():
+        write_atomic(outdir / name, functools.partial(Path.write_bytes, data=png))
     for name, text in files.items():
         write_text_atomic(outdir / name, text)
     if augmented is not None:
@@ -610,5 +647,5 @@ def write_outputs(
             '# Augmented by phrii-gap (complete network; loads with '
             'network.load_network)\n' + dump_yaml(augmented),
         )
-    write_text_atomic(outdir / 'report.md', _markdown(rep, figures))
+    write_text_atomic(outdir / 'report.md', _markdown(rep, list(figures)))
     write_text_atomic(outdir / 'report.json', json.dumps(rep, indent=1, default=float) + '\n')
