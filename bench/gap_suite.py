@@ -50,6 +50,7 @@ MODEL: list[str] = []  # --model: the analysis network (default: the shipped one
 ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
 DECIDE = 0  # --decide: sessions written and analysed after an undecided outcome
+SENSITIVITY = False  # --sensitivity: the runs recheck their names (the default run)
 #: the outcomes after which the report proposes a next session (--decide runs it)
 UNDECIDED = ('ambiguous', 'model_form_error')
 #: --detectable: per effect (parameter, plan's smallest detectable level on other hands, its
@@ -138,7 +139,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
             shutil.copytree(bag, kept / 'bag')
             (kept / 'TRUTH.yaml').write_text(hidden)
     t0 = time.perf_counter()
-    opts = ['--no-sensitivity', '--jobs', str(JOBS), *MODEL]
+    opts = [*([] if SENSITIVITY else ['--no-sensitivity']), '--jobs', str(JOBS), *MODEL]
     if ANATOMY_SD is not None:  # what the experimenter measured on this hand
         anat = tmp / f'{name}_ANATOMY.yaml'
         anat.write_text(anatomy_of(hidden, *ANATOMY_SD))
@@ -456,6 +457,12 @@ def main() -> int:
     ap.add_argument('--json')
     ap.add_argument('--keep', help='keep the sessions here (and re-use those kept)')
     ap.add_argument('--jobs', type=int, default=1, help='--jobs of each run')
+    ap.add_argument(
+        '--sensitivity',
+        action='store_true',
+        help='runs as phrii-gap run runs by default: names rechecked on wider priors and the '
+        'anatomy off by its error (else --no-sensitivity, faster)',
+    )
     ap.add_argument('--rescore', nargs='+', help='re-apply the rule to these suite JSONs')
     ap.add_argument('--tally', nargs='+', help='count the outcomes kept in these suite JSONs')
     ap.add_argument('--model', help='analysis network YAML (default: the shipped one)')
@@ -489,13 +496,14 @@ def main() -> int:
         'analyse the sessions together, up to K times',
     )
     args = ap.parse_args()
-    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE
+    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE, SENSITIVITY
     DETECTABLE = detectable_ranges(Path(args.detectable)) if args.detectable else None
     if args.rescore:
         return rescore(args.rescore)
     if args.tally:
         return tally_files(args.tally)
     DECIDE = args.decide
+    SENSITIVITY = args.sensitivity
     ANATOMY_SD = tuple(args.anatomy_sd) if args.anatomy_sd else None
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs

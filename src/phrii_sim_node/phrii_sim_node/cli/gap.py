@@ -47,7 +47,7 @@ from ..gap.synth import (
     write_synthetic,
 )
 from ..gap.truth.subject import draw_subject, subject_doc
-from ..gap.workflow import Options, analyse, anatomy_sensitivity
+from ..gap.workflow import Options, analyse, anatomy_sensitivity, withdraw_fragile
 from ..io.background import Background
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
@@ -75,7 +75,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..gap.report import load_matplotlib
 
     # the figures are drawn in a process forked now: matplotlib's import (about 0.9 s)
-    # runs beside the reading and the baseline fit, the drawing beside what follows the fit
+    # runs beside the reading and the baseline fit, the drawing beside the next session's
+    # choice
     with contextlib.ExitStack() as stack:
         figures = None if args.no_plots else stack.enter_context(Background(load_matplotlib))
         return _run(args, figures)
@@ -119,8 +120,6 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
     res = analyse(
         net, sessions, Options(jobs=args.jobs, pick=args.pick, sensitivity=not args.no_sensitivity)
     )
-    if figures is not None:
-        figures.submit(draw_figures, figure_data(sessions, res))
     files: dict[str, str] = {}
     extra: dict[str, Any] = {}
     if subject is not None:
@@ -129,10 +128,21 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
             and res.outcome != 'fits'
             and (anat.sd_centre_m or anat.sd_hand_scale)
         ):
-            extra_an['sensitivity'] = anatomy_sensitivity(
+            extra_an['sensitivity'] = check = anatomy_sensitivity(
                 configured, anat, sessions, res, Options(jobs=args.jobs)
             )
+            # a name that the anatomy's own measurement error undoes is not made
+            if not res.picked:
+                named = res.selected
+                draws = [
+                    (d, f'with the anatomy off by its error (draw {k + 1})')
+                    for k, d in enumerate(check['draws'])
+                ]
+                res = withdraw_fragile(res, draws)
+                extra_an['withdrawn'] = [e for e in named if e not in res.selected]
         extra['anatomy'] = extra_an
+    if figures is not None:  # drawn while the next session is chosen
+        figures.submit(draw_figures, figure_data(sessions, res))
     nxt = None
     if res.ambiguous and res.selected[-1:] != [args.pick]:
         nxt = decide(net, sessions, res)

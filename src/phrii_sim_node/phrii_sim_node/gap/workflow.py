@@ -959,7 +959,17 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
     )
     if opts.sensitivity and res.outcome != 'fits':
         res.sensitivity = sensitivity(net, sessions, res, opts)
+        if not picked:
+            res = withdraw_fragile(res, [(res.sensitivity, 'with wider priors')])
     return res
+
+
+def withdraw_fragile(res: Result, checks: list[tuple[dict[str, Any], str]]) -> Result:
+    """``res`` with the first named effect a recheck undoes (:func:`fragile_names`), and
+    what was named after it, withdrawn (:func:`withdraw`)."""
+    fragile = fragile_names(checks, res)
+    first = next((e for e in res.selected if e in fragile), None)
+    return res if first is None else withdraw(res, first, fragile[first])
 
 
 def sensitivity(
@@ -1001,6 +1011,40 @@ def anatomy_sensitivity(
         draws.append(recheck(variant, sessions, res, opts, 1.0, what))
     changes = [c for d in draws for c in d['changes']]
     return {'draws': draws, 'outcome_changes': bool(changes), 'changes': changes}
+
+
+def fragile_names(checks: list[tuple[dict[str, Any], str]], res: Result) -> dict[str, str]:
+    """The named effects that a recheck (:func:`recheck`'s 'effects', with what it varied)
+    no longer qualifies: {effect: why}. Such a name rests on the priors or the anatomy
+    being more exact than they are known. On the held-out suites of other hands (55
+    sessions, their anatomy measured) the two wrong first names failed a recheck
+    (stiffening on a null, 9401: both anatomy draws; strap elasticity for series
+    compliance, 10152: the widened priors) and none of the 20 right ones did."""
+    out: dict[str, str] = {}
+    for check, what in checks:
+        for e, v in check.get('effects', {}).items():
+            if e in res.selected and not v['still_qualifies'] and e not in out:
+                out[e] = f'not named {what}: it no longer clears the evidence and share gates'
+    return out
+
+
+def withdraw(res: Result, effect: str, why: str) -> Result:
+    """``res`` with the named ``effect`` (and what was named after it) withdrawn: the
+    outcome then rests on what was named before it, or is ``model_form_error`` (or
+    ``fits``, by the baseline's misfit, as :func:`analyse` decides)."""
+    k = res.selected.index(effect)
+    rounds = res.rounds[: k + 1]
+    rnd = rounds[k]
+    for c in rnd.candidates:
+        if c.effect == effect:
+            c.qualifies = False
+            c.reasons.append(why)
+    rnd.chosen = None
+    rnd.note = f'{effect} withdrawn: {why}'
+    keep = res.selected[:k]
+    out = Result(res.baseline, rnd.base, rounds, keep, [], res.gap_p, res.sensitivity)
+    out.outcome = 'named' if keep else 'fits' if res.gap_p >= GAP_P else 'model_form_error'
+    return out
 
 
 def recheck(
