@@ -350,7 +350,12 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument('--out', required=True, help='output directory')
     r.add_argument('--pick', help='effect to select when the result is ambiguous')
     r.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))
-    r.add_argument('--no-sensitivity', action='store_true', help='skip the widened-prior refits')
+    r.add_argument(
+        '--no-sensitivity',
+        action='store_true',
+        help='skip the rechecks (widened priors, the anatomy off by its error) that may '
+        'withdraw a name',
+    )
     r.add_argument(
         '--no-plots', action='store_true', help='write no figures (saves 1-2 s a run in studies)'
     )
