@@ -40,3 +40,38 @@ def test_closed_without_a_call_it_ends_at_once() -> None:
     t0 = time.monotonic()
     bg.close()
     assert not alive(pid) and time.monotonic() - t0 < 10
+
+
+def test_in_a_daemonic_process_the_call_runs_in_the_caller() -> None:
+    # a Dask worker under its nanny is daemonic: it may not have children
+    import multiprocessing as mp
+
+    ctx = mp.get_context('fork')
+    q = ctx.Queue()
+
+    def worker() -> None:
+        with Background() as bg:
+            bg.submit(_pid_and_double, 4)
+            q.put((os.getpid(), bg.result()))
+
+    p = ctx.Process(target=worker, daemon=True)
+    p.start()
+    here, (pid, value) = q.get(timeout=30)
+    p.join(10)
+    assert p.exitcode == 0 and value == 8 and pid == here
+
+
+def test_from_a_thread_the_call_runs_in_that_thread() -> None:
+    import threading
+
+    got: list[tuple[int, int]] = []
+
+    def task() -> None:
+        with Background() as bg:
+            bg.submit(_pid_and_double, 5)
+            got.append(bg.result())
+
+    t = threading.Thread(target=task)
+    t.start()
+    t.join(30)
+    assert got == [(os.getpid(), 10)]

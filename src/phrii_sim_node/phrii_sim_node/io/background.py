@@ -5,13 +5,16 @@ start: the import then runs on the core the tool's own first steps (reading a ba
 first fit) leave idle, and the call itself beside whatever the tool does after handing
 it over. The call's arguments and result travel by pipe (pickled), so they are plain
 data. The process is a multiprocessing child: :func:`.interrupt.end_children` ends it
-on Ctrl-C or ``kill``, and closing the :class:`Background` ends it otherwise.
+on Ctrl-C or ``kill``, and closing the :class:`Background` ends it otherwise. Where a
+process may not be forked (a daemonic process, a thread other than the main one) the call
+runs in the caller, when its result is asked for.
 """
 
 from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import threading
 import traceback
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -45,23 +48,36 @@ class Background:
     and result."""
 
     def __init__(self, prepare: Callable[[], object] | None = None) -> None:
+        self._submitted = False
+        self._call: tuple[Callable[..., Any], tuple[Any, ...]] | None = None
+        self._proc: Any = None
+        if mp.current_process().daemon or threading.current_thread() is not threading.main_thread():
+            # a daemonic process (a Dask worker's under its nanny, a pool's) may not have
+            # children, and a fork from a task thread (a Dask worker's) would copy locks
+            # that other threads hold: the call then runs here, when its result is asked
+            return
         ctx = mp.get_context('fork')
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, args=(child, prepare), daemon=True)
         self._proc.start()
         child.close()
-        self._submitted = False
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> None:
         if self._submitted:
             msg = 'a Background process runs one call'
             raise RuntimeError(msg)
-        self._conn.send((fn, args))
         self._submitted = True
+        if self._proc is None:
+            self._call = (fn, args)
+        else:
+            self._conn.send((fn, args))
 
     def result(self) -> Any:
         """The call's return value; :class:`BackgroundError` if it raised or the process
         ended without answering."""
+        if self._call is not None:  # no process: run here
+            fn, args = self._call
+            return fn(*args)
         try:
             ok, value = self._conn.recv()
         except EOFError as err:
@@ -73,6 +89,8 @@ class Background:
 
     def close(self) -> None:
         """End the process: at once if it has no call to finish or answer."""
+        if self._proc is None:
+            return
         self._conn.close()
         if not self._submitted:
             self._proc.terminate()
