@@ -226,6 +226,9 @@ def test_flag_raised_where_first_order_fails(
     unc, sd, cov = coverage(calibrated, monte_carlo, torque)
     assert not unc.trusted
     assert (unc.site_first_order == int(un.FirstOrder.CONTACT_TRANSITION)).any()
+    model, _ = calibrated
+    for i in np.flatnonzero(unc.site_first_order == int(un.FirstOrder.CONTACT_TRANSITION)):
+        assert f'contact_transition:{model.site_names[i]}' in unc.untrusted_because
     # and the flag is needed: some output's band misses by more than 3 points
     assert not within(sd, cov).all(), (cov * 100).round(1)
 
@@ -241,9 +244,41 @@ def test_breakpoint_near_enough_to_widen_a_std_is_flagged_at_0_6_nm(
     model, _ = calibrated
     kinked = [model.site_names[i] for i in np.flatnonzero(unc.site_first_order == 3)]
     assert 'pp_near' in kinked, unc.site_first_order
-    assert not unc.trusted
+    assert not unc.trusted and 'curve_kink:pp_near' in unc.untrusted_because
     assert (unc.site_first_order != int(un.FirstOrder.CONTACT_TRANSITION)).all()
     assert not within(sd, cov).all(), (cov * 100).round(1)
+
+
+def test_a_one_sided_response_is_named_with_its_source(net: Network) -> None:
+    """At -0.5 N m with the shipped priors, real solves at -+2 sd of the subcutaneous
+    modulus (without the propagation code) put a site's normal force on the same side of
+    the nominal at both edges: a one-sided response. The estimate says so by name, and
+    says that the check is pending until it ran."""
+    base = un.nominal_overrides(net)
+    model = compile_model(net, base)
+    srcs = un.build_sources(model, un.Settings())
+    u = model.inputs({**PRE, 'mcp_torque': -0.5})
+    eq = solve_steady(model, u, history=History.zero(model))
+    est = estimate(model, eq)
+    sub = next(s for s in srcs.sources if s.name == 'prior:subcutaneous_modulus')
+    edges = []
+    for z in (-2.0 * sub.sigma, 2.0 * sub.sigma):
+        mz = compile_model(
+            net, {**base, **{k: base.get(k, 1.0) * v for k, v in sub.overrides(z).items()}}
+        )
+        edges.append(estimate(mz, solve_steady(mz, u, guess=eq, history=History.zero(mz))))
+    up = edges[1].normal_force - est.normal_force
+    down = est.normal_force - edges[0].normal_force
+    assert ((up * down < 0.0) & (np.abs(up - down) > 0.1)).any(), (up, down)  # [N]
+    prop = un.Propagator(model, srcs, defer_check=True)
+    pending = prop.update(eq, est)
+    assert pending.untrusted_because == ('check_pending',) and not pending.trusted
+    assert prop.finish_check()
+    unc = prop.update(eq, est)
+    assert 'skewed:prior:subcutaneous_modulus' in unc.untrusted_because, unc.untrusted_because
+    assert 'check_pending' not in unc.untrusted_because and not unc.trusted
+    assert set(unc.nonlinear) == {w.split(':', 1)[1] for w in unc.departures}
+    assert unc.nonlinear == prop.nonlinear_sources(eq, est)
 
 
 def test_kinked_std_against_sampling() -> None:

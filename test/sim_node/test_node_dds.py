@@ -287,6 +287,7 @@ def test_bad_inputs_are_named_and_the_node_keeps_answering(ros_env: dict[str, st
                 out.input_torque
             )
             assert len(out.translation) == 0  # no numbers in an invalid estimate
+            assert list(out.untrusted_because) == [] and not out.uncertainty_trusted
             assert live.spin_until(
                 lambda r=reason: any(r in st.message for d in live.diag for st in d.status), 5
             ), reason
@@ -336,6 +337,27 @@ def test_bad_inputs_are_named_and_the_node_keeps_answering(ros_env: dict[str, st
         assert live.spin_until(lambda: live.press[-1].header.stamp.nanosec == 800_000_000, 10)
         assert live.press[-1].header.frame_id == 'metacarpal'
         assert live.press[-1].peak_pressure != press.peak_pressure
+        # why a band is not trusted (docs/live.md), the same in both messages: at the
+        # operating point of 9.8 again its three-point check has run, and with the shipped
+        # priors it names a skewed prior
+        third = live.torque(9.9, 0.2)
+        assert live.spin_until(lambda: live.press[-1].header.stamp.nanosec == 900_000_000, 10)
+        p3 = live.press[-1]
+        for m in (good, again, third, press, p3):
+            assert m.uncertainty_trusted == (len(m.untrusted_because) == 0)
+        assert list(p3.untrusted_because) == list(third.untrusted_because)
+        why = list(third.untrusted_because)
+        assert 'check_pending' not in why, why
+        assert any(w.startswith('skewed:prior:') for w in why), why
+        flags = {1: 'contact_transition', 2: 'slip_transition', 3: 'curve_kink'}
+        for w in why:
+            kind, _, name = w.partition(':')
+            if kind in ('skewed', 'spread', 'solve_failed'):
+                assert name in third.uncertainty_sources, w
+            else:
+                assert (kind in flags.values() and name in p3.name) or w == 'peak_ambiguous', w
+        named = [f'{flags[f]}:{p3.name[i]}' for i, f in enumerate(p3.first_order) if f]
+        assert named == [w for w in why if w.partition(':')[0] in flags.values()]
     finally:
         live.close()
 

@@ -43,6 +43,7 @@ def _rosbags_samples() -> dict[str, Any]:
             peak_ambiguous=False,
             uncertainty_sources=['prior:palmar_modulus', 'input:mcp_torque'],
             uncertainty_trusted=False,
+            untrusted_because=['contact_transition:mc_far', 'slip_transition:palm'],
         ),
         'RelativeDisplacement': T['phrii_msgs/msg/RelativeDisplacement'](
             header=h,
@@ -59,6 +60,7 @@ def _rosbags_samples() -> dict[str, Any]:
             rotation_std=v3,
             uncertainty_sources=['map:k_dorsum'],
             uncertainty_trusted=True,
+            untrusted_because=[],
         ),
         'StiffnessMap': T['phrii_msgs/msg/StiffnessMap'](
             header=h,

@@ -24,4 +24,5 @@ float64 peak_pressure_std         # [Pa] of the site holding the peak
 uint8[] first_order               # FIRST_ORDER_* per site
 bool peak_ambiguous               # the two highest pressures are within a few sigma
 string[] uncertainty_sources
-bool uncertainty_trusted
+bool uncertainty_trusted          # false: first order may be off (untrusted_because says why)
+string[] untrusted_because        # why not trusted, one entry per reason, e.g. skewed:prior:..., contact_transition:<site> (docs/live.md); empty when trusted

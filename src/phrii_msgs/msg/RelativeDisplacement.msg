@@ -16,4 +16,5 @@ float64[] strap_tension              # [N] strap tensions used
 geometry_msgs/Vector3[] translation_std  # [m] per link
 geometry_msgs/Vector3[] rotation_std     # [rad] per link
 string[] uncertainty_sources             # what was propagated, e.g. map:k_dorsum, prior:..., input:...
-bool uncertainty_trusted                 # false: near a contact or slip transition, first order may be off
+bool uncertainty_trusted                 # false: first order may be off (untrusted_because says why)
+string[] untrusted_because               # why not trusted, one entry per reason, e.g. skewed:prior:..., contact_transition:<site> (docs/live.md); empty when trusted

@@ -34,6 +34,7 @@ from bisect import bisect_left, bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -289,6 +290,8 @@ class FirstOrder(IntEnum):
 
 _CONTACT, _SLIP = int(FirstOrder.CONTACT_TRANSITION), int(FirstOrder.SLIP_TRANSITION)
 _KINK = int(FirstOrder.CURVE_KINK)
+#: a site's flag as it is named in :attr:`Uncertainty.untrusted_because`
+_SITE_REASON = {int(f): f.name.lower() for f in FirstOrder if f is not FirstOrder.TRUSTED}
 
 
 @dataclass(frozen=True)
@@ -303,21 +306,41 @@ class Uncertainty:
     site_first_order: NDArray[np.int64]  # (U,) FirstOrder per site
     peak_ambiguous: bool  # the two highest pressures are within a few sigma
     sources: tuple[str, ...]  # the sources used
-    # sources whose response over +-CHECK_SIGMAS sd departs from first order (one-sided or
-    # skewed: Propagator.nonlinear_sources), at the sensitivities in use
-    nonlinear: tuple[str, ...] = ()
+    # how the sources' responses over +-CHECK_SIGMAS sd depart from first order, at the
+    # sensitivities in use (Propagator.departures): 'skewed:<source>', 'spread:<source>',
+    # 'solve_failed:<source>'
+    departures: tuple[str, ...] = ()
     checked: bool = True  # that check ran for the sensitivities in use (False: not yet)
+    site_names: tuple[str, ...] = ()  # (U,) the sites' names, for untrusted_because
+
+    @property
+    def nonlinear(self) -> tuple[str, ...]:
+        """The sources named in :attr:`departures` (one-sided, skewed or failed)."""
+        return _departed(self.departures)
+
+    @cached_property
+    def untrusted_because(self) -> tuple[str, ...]:
+        """Why first order is not trusted here, one entry per reason (empty: trusted), in
+        this order: ``check_pending`` (the three-point check has not run yet for the
+        sensitivities in use); per nonlinear source, as :attr:`departures`;
+        ``<flag>:<site>`` per flagged site, ``<flag>`` a :class:`FirstOrder` name in lower
+        case (``contact_transition``, ``slip_transition``, ``curve_kink``);
+        ``peak_ambiguous``."""
+        out = [] if self.checked else ['check_pending']
+        out += self.departures
+        for i in np.flatnonzero(self.site_first_order).tolist():
+            name = self.site_names[i] if i < len(self.site_names) else str(i)
+            out.append(f'{_SITE_REASON[int(self.site_first_order[i])]}:{name}')
+        if self.peak_ambiguous:
+            out.append('peak_ambiguous')
+        return tuple(out)
 
     @property
     def trusted(self) -> bool:
         """First order holds for this estimate: no site near a transition, a clear peak,
-        and every source's response out to +-CHECK_SIGMAS sd checked and found linear."""
-        return (
-            self.checked
-            and not self.nonlinear
-            and not self.peak_ambiguous
-            and not bool(self.site_first_order.any())
-        )
+        and every source's response out to +-CHECK_SIGMAS sd checked and found linear
+        (:attr:`untrusted_because` empty)."""
+        return not self.untrusted_because
 
 
 @dataclass(frozen=True)
@@ -451,7 +474,7 @@ class Propagator:
             else:
                 lo, hi = (compile_model(_effect_at(net, s, z), base, backend) for z in zs)
                 self._check_models.append((lo, hi))
-        self._nonlinear: tuple[str, ...] = ()
+        self._departures: tuple[str, ...] = ()
         self._checked = True
         self._pending: tuple[Equilibrium, Estimate, float | None] | None = None
         self._sigma = np.array([s.sigma for s in sources.sources])
@@ -578,7 +601,7 @@ class Propagator:
         """The result for these flags, the same object as the last while nothing changed."""
         std = self._std
         assert std is not None
-        key = (sites, peak, peak_std, self._nonlinear, self._checked)
+        key = (sites, peak, peak_std, self._departures, self._checked)
         last = self._last
         if (
             last is not None
@@ -595,8 +618,9 @@ class Propagator:
             np.array(sites, dtype=np.int64),
             peak,
             std.sources,
-            self._nonlinear,
+            self._departures,
             self._checked,
+            self.model.site_names,
         )
         self._last, self._last_key = out, key
         return out
@@ -609,9 +633,9 @@ class Propagator:
         if not self.check:
             return
         if self.defer_check:
-            self._pending, self._nonlinear, self._checked = (eq, est, dt), (), False
+            self._pending, self._departures, self._checked = (eq, est, dt), (), False
         else:
-            self._nonlinear, self._checked = self.nonlinear_sources(eq, est, dt), True
+            self._run_check(eq, est, dt)
 
     def finish_check(self) -> bool:
         """Run a deferred nonlinearity check (the live node: after publishing the
@@ -620,15 +644,28 @@ class Propagator:
             return False
         eq, est, dt = self._pending
         self._pending = None
-        self._nonlinear, self._checked = self.nonlinear_sources(eq, est, dt), True
+        self._run_check(eq, est, dt)
         self._last = None
         return True
+
+    def _run_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
+        self._departures, self._checked = self.departures(eq, est, dt), True
 
     def nonlinear_sources(
         self, eq: Equilibrium, est: Estimate, dt: float | None = None
     ) -> tuple[str, ...]:
         """The sources whose response out to ``+-CHECK_SIGMAS`` sd departs from first order
-        on a published output (translation, rotation, normal force per site).
+        on a published output (translation, rotation, normal force per site), in source
+        order (:meth:`departures` says how each departs)."""
+        return _departed(self.departures(eq, est, dt))
+
+    def departures(
+        self, eq: Equilibrium, est: Estimate, dt: float | None = None
+    ) -> tuple[str, ...]:
+        """How the sources' responses out to ``+-CHECK_SIGMAS`` sd depart from first order
+        on a published output (translation, rotation, normal force per site): per source,
+        in source order, ``skewed:<source>``, ``spread:<source>`` and/or
+        ``solve_failed:<source>``.
 
         Per source two real solves (the model at ``z = -+CHECK_SIGMAS sigma``,
         warm-started at ``eq`` with its history) give ``y = y0 + a z + b z^2`` through
@@ -637,8 +674,8 @@ class Propagator:
         whose skewness exceeds ``SKEW_MAX`` (a one-sided response: a breakpoint or a
         contact change inside the band, or a heavy tail), or whose three-point std is
         beyond ``SPREAD_FACTOR`` of first order's, is beyond first order; the sources
-        that make most of its departure are named. A perturbed solve that fails names
-        its source too."""
+        that make most of its departure are named, ``skewed`` or ``spread`` as that
+        output departs. A perturbed solve that fails names its source ``solve_failed``."""
         g, a, b, floor, failed = self.responses(eq, est, dt)
         # y = y0 + sum_j (a_j z_j + b_j z_j^2), z_j ~ N(0, 1) independent: variance
         # sum (a^2 + 2 b^2), third central moment sum (6 a^2 b + 8 b^3)
@@ -647,17 +684,26 @@ class Propagator:
         skew = m3.sum(axis=1) / var**1.5
         fo = np.maximum(np.sqrt((g**2).sum(axis=1)), floor)
         spread = np.sqrt(var) / fo
-        bad = (np.abs(skew) > SKEW_MAX) | (spread > SPREAD_FACTOR) | (spread < 1.0 / SPREAD_FACTOR)
-        named = set()
-        for r in np.flatnonzero(bad):
+        skewed = np.abs(skew) > SKEW_MAX
+        spreads = (spread > SPREAD_FACTOR) | (spread < 1.0 / SPREAD_FACTOR)
+        named: dict[int, set[str]] = {j: {'solve_failed'} for j, f in enumerate(failed) if f}
+        for r in np.flatnonzero(skewed | spreads):
             # the sources that make the output's departure: those with at least half the
             # largest share of its third moment or of its extra variance
             share = np.abs(m3[r]) + np.abs(a[r] ** 2 + 2.0 * b[r] ** 2 - g[r] ** 2) * math.sqrt(
                 var[r]
             )
-            named.update(np.flatnonzero(share >= 0.5 * share.max()).tolist())
+            how = {'skewed'} if skewed[r] else set()
+            how |= {'spread'} if spreads[r] else set()
+            for j in np.flatnonzero(share >= 0.5 * share.max()).tolist():
+                named.setdefault(j, set()).update(how)
         names = self.sources.names
-        return tuple(n for j, n in enumerate(names) if failed[j] or j in named)
+        return tuple(
+            f'{how}:{names[j]}'
+            for j in sorted(named)
+            for how in ('skewed', 'spread', 'solve_failed')
+            if how in named[j]
+        )
 
     def responses(
         self, eq: Equilibrium, est: Estimate, dt: float | None = None
@@ -1069,6 +1115,11 @@ def _pose_colouring(model: Model) -> list[tuple[IntArray, IntArray, IntArray]]:
             )
         )
     return out
+
+
+def _departed(departures: tuple[str, ...]) -> tuple[str, ...]:
+    """The sources named in :meth:`Propagator.departures`, each once, in their order."""
+    return tuple(dict.fromkeys(d.split(':', 1)[1] for d in departures))
 
 
 def _kinks(xs: FloatArray, dks: FloatArray) -> tuple[list[float], list[float]]:

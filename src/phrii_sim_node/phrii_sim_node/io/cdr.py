@@ -65,6 +65,7 @@ class _Layout:
     leaves: list[tuple[str, str, int, int | None]]  # path, dtype, offset, count (None: scalar)
     text: dict[str, Text]
     structural: IntArray  # byte positions whose values decide the layout
+    text_span: dict[str, tuple[int, int]]  # a string sequence's bytes: [start, end)
 
 
 class _Walker:
@@ -78,6 +79,7 @@ class _Walker:
         self.data, self.defs, self.pos = data, fielddefs, 4
         self.leaves: list[tuple[str, str, int, int | None]] = []
         self.text: dict[str, Text] = {}
+        self.text_span: dict[str, tuple[int, int]] = {}  # a string sequence's bytes
         self.structural: list[int] = []
 
     def _align(self, n: int) -> None:
@@ -130,9 +132,11 @@ class _Walker:
                 raise Unsupported(prim)
         elif kind in (ARRAY, SEQUENCE):
             sub, length = rest
+            start = self.pos
             count = self._count() if kind == SEQUENCE else int(length)
             if int(sub[0]) == BASE and sub[1][0] == 'string':
                 self.text[path] = tuple(self._string() for _ in range(count))
+                self.text_span[path] = (start, self.pos)
             elif int(sub[0]) == BASE and sub[1][0] in PRIMITIVES:
                 if count == 0:
                     self.leaves.append((path, np.dtype(PRIMITIVES[sub[1][0]]).str, 0, 0))
@@ -148,7 +152,18 @@ class _Walker:
 def _layout(data: bytes, msgtype: str, fielddefs: Any) -> _Layout:
     w = _Walker(data, fielddefs)
     w.message(msgtype, '')
-    return _Layout(w.leaves, w.text, np.asarray(w.structural, dtype=np.intp))
+    return _Layout(w.leaves, w.text, np.asarray(w.structural, dtype=np.intp), w.text_span)
+
+
+def string_sequence(strings: tuple[str, ...], at: int) -> bytes:
+    """A CDR ``string[]`` of ``strings`` starting at byte ``at`` of a message (its
+    alignment padding included, counted from the payload start as :class:`_Walker`)."""
+    out = bytearray(-(at - 4) % 4) + len(strings).to_bytes(4, 'little')
+    for text in strings:
+        raw = text.encode()
+        out += bytes(-(at + len(out) - 4) % 4) + (len(raw) + 1).to_bytes(4, 'little')
+        out += raw + b'\0'
+    return bytes(out)
 
 
 def decode_bulk(datas: list[bytes], msgtype: str, fielddefs: Any) -> list[Group]:
@@ -223,13 +238,19 @@ class Template:
     layout (the same strings and sequence lengths) at a high rate without building a
     message object per publish. ``view(path, n)`` is a writable numpy view of ``n``
     numbers stored contiguously from the leaf ``path`` on (e.g. ``translation[0].x``
-    with ``n = 3 * len(translation)``); :meth:`data` is the message to publish."""
+    with ``n = 3 * len(translation)``); :meth:`data` is the message to publish, and
+    :meth:`data_with` the message with other strings in its last field."""
+
+    #: encoded last fields kept per template (data_with)
+    MAX_TAILS = 256
 
     def __init__(self, data: bytes, msgtype: str, fielddefs: Any) -> None:
         lay = _layout(data, msgtype, fielddefs)
         self.buf = bytearray(data)
         self._leaves = {path: (dt, off, count) for path, dt, off, count in lay.leaves}
         self._order = sorted((off, path, dt, count) for path, dt, off, count in lay.leaves)
+        self._spans = lay.text_span
+        self._tails: dict[tuple[str, tuple[str, ...]], tuple[int, bytes]] = {}
 
     def view(self, path: str, n: int | None = None) -> NDArray[Any]:
         """Writable view of the numbers at ``path`` (a scalar: shape (1,); a sequence of
@@ -252,6 +273,22 @@ class Template:
     def data(self) -> bytes:
         """The message as it is now (a copy: the template can be written again at once)."""
         return bytes(self.buf)
+
+    def data_with(self, path: str, strings: tuple[str, ...]) -> bytes:
+        """The message as it is now with the string sequence ``path``, its last field, set
+        to ``strings`` (the template itself is left as it is). Raises Unsupported where
+        ``path`` is not a string sequence ending the message."""
+        got = self._tails.get((path, strings))
+        if got is None:
+            start, end = self._spans.get(path, (0, -1))
+            if end != len(self.buf):
+                msg = f'{path}: not a string sequence ending the message'
+                raise Unsupported(msg)
+            if len(self._tails) >= self.MAX_TAILS:
+                self._tails.clear()
+            got = self._tails[path, strings] = (start, string_sequence(strings, start))
+        start, tail = got
+        return b''.join((memoryview(self.buf)[:start], tail))
 
 
 class Reader:

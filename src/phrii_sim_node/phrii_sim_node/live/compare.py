@@ -2,7 +2,9 @@
 tolerances: what a CI regression test calls (``phrii-replay compare OUT GOLDEN``).
 
 ROS-free (rosbags). The estimate topics are compared message by message in bag order;
-``/diagnostics`` (timings, periodic) and the markers (thinned for people) are not.
+``/diagnostics`` (timings, periodic) and the markers (thinned for people) are not. Each
+bag is read with the definitions it was recorded with; a field that only one of them has
+(a golden recorded before the message gained it) is not compared.
 """
 
 from __future__ import annotations
@@ -45,7 +47,8 @@ def _differ(path: str, a: Any, b: Any, tol: float, tolerances: dict[str, float])
     if _fields(a) or _fields(b):
         if type(a).__name__ != type(b).__name__:
             return f'{path}: type {type(a).__name__} != {type(b).__name__}'
-        for f in _fields(a):
+        shared = set(_fields(b))
+        for f in (f for f in _fields(a) if f in shared):
             d = _differ(
                 f'{path}.{f}', getattr(a, f), getattr(b, f), tolerances.get(f, tol), tolerances
             )

@@ -15,8 +15,11 @@ bytes of a template filled in place); ``phrii/pressure_map`` and
 ``phrii/pressure_markers`` at most every ``marker_period`` (wall clock);
 ``/diagnostics`` a summary every ``diagnostics_period`` and a problem status per bad
 input, the same problem at most every ``PROBLEM_PERIOD``. An estimate that refreshed
-the uncertainty's sensitivities is published with ``uncertainty_trusted`` false: the
-nonlinearity check of those sensitivities runs after it is published.
+the uncertainty's sensitivities is published with ``uncertainty_trusted`` false
+(``untrusted_because``: ``check_pending``): the nonlinearity check of those
+sensitivities runs after it is published. ``untrusted_because`` is the last field of both
+estimate messages, so an untrusted estimate is its template's bytes with that field's
+strings appended (:meth:`Template.data_with`).
 """
 
 from __future__ import annotations
@@ -177,6 +180,10 @@ _LIVE_FIELDS = RUNTIME[:6]
 PROBLEM_PERIOD = 0.1
 _DISP_TYPE = 'phrii_msgs/msg/RelativeDisplacement'
 _PRESS_TYPE = 'phrii_msgs/msg/PressureMap'
+#: the estimates' field of reasons a band is not trusted (Uncertainty.untrusted_because),
+#: and its entry for a valid estimate without standard deviations while uncertainty is on
+UNTRUSTED = 'untrusted_because'
+PROPAGATION_FAILED = 'propagation_failed'
 
 
 @dataclass(frozen=True)
@@ -196,6 +203,11 @@ class _Out:
     sec: np.ndarray  # (1,) header.stamp.sec
     nanosec: np.ndarray  # (1,) header.stamp.nanosec
     views: dict[str, np.ndarray]
+
+    def data(self, why: tuple[str, ...]) -> bytes:
+        """The message to publish, with ``why`` as its ``untrusted_because`` (empty: the
+        template's own)."""
+        return self.template.data_with(UNTRUSTED, why) if why else self.template.data()
 
 
 def _vectors(t: Template, name: str, n: int) -> np.ndarray:
@@ -504,6 +516,8 @@ class SimNode(Node):
         a, u = len(m.attachment_names), m.n_sites
         defs = self._fielddefs
         sources = [] if self.propagator is None else list(self.propagator.sources.names)
+        # no standard deviations while uncertainty is on: the propagation failed
+        failed = [PROPAGATION_FAILED] if sources else []
 
         def disp_template(std: bool) -> _Out:
             msg = RelativeDisplacement()
@@ -516,6 +530,7 @@ class SimNode(Node):
             msg.translation = [Vector3() for _ in range(a)]
             msg.rotation = [Vector3() for _ in range(a)]
             msg.uncertainty_sources = sources
+            msg.untrusted_because = [] if std else failed
             if std:
                 msg.translation_std = [Vector3() for _ in range(a)]
                 msg.rotation_std = [Vector3() for _ in range(a)]
@@ -541,6 +556,7 @@ class SimNode(Node):
             msg.pressure = msg.normal_force = msg.tangential_force = [0.0] * u
             msg.state = bytes(u)
             msg.uncertainty_sources = sources
+            msg.untrusted_because = [] if std else failed
             if std:
                 msg.pressure_std = msg.normal_force_std = [0.0] * u
                 msg.first_order = bytes(u)
@@ -591,11 +607,12 @@ class SimNode(Node):
         v['rotation'][:] = e.rotation
         v['input_torque'][0] = r.torque
         v['strap_tension'][:] = r.tension
+        why = () if unc is None else unc.untrusted_because
         if unc is not None and 'translation_std' in v:
             v['translation_std'][:] = unc.translation_std
             v['rotation_std'][:] = unc.rotation_std
-            v['uncertainty_trusted'][0] = unc.trusted
-        self.pub_disp.publish(out.template.data())
+            v['uncertainty_trusted'][0] = not why
+        self.pub_disp.publish(out.data(why))
         # the other outputs are built only while someone subscribes (a recorder, RViz),
         # and at most once per their period of input stamps
         t = r.stamp
@@ -624,14 +641,15 @@ class SimNode(Node):
         v['tangential_force'][:] = e.tangential_force
         v['state'][:] = e.state
         v['peak_pressure'][0] = e.peak_pressure
+        why = () if unc is None else unc.untrusted_because
         if unc is not None and 'pressure_std' in v:
             v['pressure_std'][:] = unc.pressure_std
             v['normal_force_std'][:] = unc.normal_force_std
             v['peak_pressure_std'][0] = unc.peak_pressure_std
             v['first_order'][:] = unc.site_first_order
             v['peak_ambiguous'][0] = unc.peak_ambiguous
-            v['uncertainty_trusted'][0] = unc.trusted
-        self.pub_press.publish(out.template.data())
+            v['uncertainty_trusted'][0] = not why
+        self.pub_press.publish(out.data(why))
 
     def _publish_pose(self, e: Any, stamp: Any) -> None:
         pose = PoseStamped()
