@@ -30,7 +30,9 @@ def _definitions(cut: str | None) -> dict[str, str]:
     return out
 
 
-def _bag(path: Path, storage: str, cut: str | None, n: int = 30, rot: float = 0.05) -> None:
+def _old_bag(
+    path: Path, storage: str, cut: str | None = 'before_uncertainty', n: int = 30, rot: float = 0.05
+) -> None:
     """``n`` estimates written with the definitions of ``cut`` (None: the current ones)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -114,7 +116,7 @@ ROWS = {
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_bag_of_the_old_definitions_reads(tmp_path: Path, storage: str, cut: str) -> None:
     bag = tmp_path / 'old'
-    _bag(bag, storage, cut)
+    _old_bag(bag, storage, cut)
     st = bagio.read_streams(
         bag,
         {
@@ -136,9 +138,9 @@ def test_bag_of_the_old_definitions_reads(tmp_path: Path, storage: str, cut: str
 def test_estimates_compare_with_a_golden_of_an_older_definition(tmp_path: Path) -> None:
     """A replay's output (the current definitions) against a golden recorded before the
     reasons existed: the fields both have are compared, and a difference in one is found."""
-    _bag(tmp_path / 'golden', 'mcap', 'before_reasons')
-    _bag(tmp_path / 'same', 'mcap', None)
-    _bag(tmp_path / 'moved', 'mcap', None, rot=0.051)
+    _old_bag(tmp_path / 'golden', 'mcap', 'before_reasons')
+    _old_bag(tmp_path / 'same', 'mcap', None)
+    _old_bag(tmp_path / 'moved', 'mcap', None, rot=0.051)
     assert compare_bags(tmp_path / 'same', tmp_path / 'golden') == ''
     diff = compare_bags(tmp_path / 'moved', tmp_path / 'golden')
     assert diff.startswith('/phrii/relative_displacement[0].rotation[0].z: 0.051'), diff

@@ -114,8 +114,6 @@ def test_a_valid_estimate_without_standard_deviations_says_why(uncertainty: str)
     With the uncertainty off a valid estimate has no standard deviations and no reasons;
     with it on, the first estimate's check is pending, and a propagation that fails
     leaves the estimate valid, without standard deviations, and says so."""
-    import time
-
     import rclpy
     from phrii_sim_node.core.errors import SolverError
     from phrii_sim_node.live.sim_node import SimNode
@@ -131,13 +129,14 @@ def test_a_valid_estimate_without_standard_deviations_says_why(uncertainty: str)
         node.pub_disp.publish = sent.append  # type: ignore[method-assign]
 
         def estimate_now(torque: float) -> RelativeDisplacement:
-            now = time.time()
+            stamp = node.get_clock().now().to_msg()  # the node clock: fresh inputs
             tension = StrapTension(name=['proximal_strap', 'distal_strap'], tension=[5.0, 5.0])
-            tension.header.stamp.sec, tension.header.stamp.nanosec = int(now), 0
+            tension.header.stamp = stamp
             node._on_tension(tension)
             js = JointState(name=['index_mcp'], effort=[torque])
-            js.header.stamp.sec, js.header.stamp.nanosec = int(now), 1000
+            js.header.stamp = stamp
             node._solve_and_publish(serialize_message(js))
+            assert isinstance(sent[-1], bytes), sent[-1]  # a valid estimate: the template's
             out = deserialize_message(sent[-1], RelativeDisplacement)
             assert out.valid, out.reason
             return out
