@@ -108,6 +108,31 @@ def test_a_child_multiprocessing_has_not_registered_is_ended_too() -> None:
     assert not alive(int(p.stdout.split()[0]))
 
 
+LOST = """
+import os, signal, sys
+from phrii_sim_node.io.interrupt import tool_main
+
+@tool_main('lost')
+def main() -> int:
+    # SIGTERM while a fork's at-fork callback runs (a pool forking its next worker): the
+    # Interrupted raised there is lost, and what ends the tool is the pool it broke
+    os.register_at_fork(after_in_parent=lambda: os.kill(os.getpid(), signal.SIGTERM))
+    if os.fork() == 0:
+        os._exit(0)
+    raise RuntimeError('a process pool was broken')
+
+sys.exit(main())
+"""
+
+
+def test_an_interrupt_python_loses_still_ends_the_tool_in_one_line() -> None:
+    p = subprocess.run([sys.executable, '-c', LOST], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 143, p.stderr
+    assert p.stderr.strip().splitlines() == [
+        'lost: interrupted (SIGTERM); earlier outputs are left as they were'
+    ]
+
+
 def test_sim_sweep_ends_whole_on_sigterm(tmp_path: Path) -> None:
     out = tmp_path / 'sweep'
     out.mkdir()

@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import FrameType
-from typing import ParamSpec
+from typing import Any, ParamSpec
 
 P = ParamSpec('P')
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -91,14 +91,19 @@ def end_children(timeout: float = 5.0) -> None:
 
 @contextlib.contextmanager
 def interruptible(
-    children: bool = True, stuck: Callable[[int], None] | None = None
+    children: bool = True,
+    stuck: Callable[[int], None] | None = None,
+    received: list[int] | None = None,
 ) -> Iterator[None]:
     """SIGINT and SIGTERM raise :class:`Interrupted` while the block runs (main thread
     only: elsewhere, such as a Dask worker's task thread, nothing is installed). With
     ``children``, this process's multiprocessing children are ended first, and should
     the unwinding not end the process within :data:`STUCK_S` seconds (a process pool
     whose workers were ended can hang in its shutdown), ``stuck(signum)`` is called from
-    a watchdog thread (it should end the process)."""
+    a watchdog thread (it should end the process). Each signal is appended to
+    ``received``: raised where Python cannot propagate it (an at-fork callback, a
+    ``__del__``) the Interrupted is lost, and what ends the block then (a pool broken by
+    its ended workers) is the signal's doing; Python's note on the lost one is dropped."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -107,6 +112,8 @@ def interruptible(
     def handler(signum: int, frame: FrameType | None) -> None:
         if os.getpid() != own:  # a forked worker: no unwinding, no traceback
             os._exit(128 + signum)
+        if received is not None:
+            received.append(signum)
         if children:
             end_children()
             if stuck is not None:
@@ -115,10 +122,18 @@ def interruptible(
                 watchdog.start()
         raise Interrupted(signum)
 
+    default_hook = sys.unraisablehook
+
+    def unraisable(u: Any) -> None:
+        if not isinstance(u.exc_value, Interrupted):
+            default_hook(u)
+
     before = {s: signal.signal(s, handler) for s in SIGNALS}
+    sys.unraisablehook = unraisable
     try:
         yield
     finally:
+        sys.unraisablehook = default_hook
         for s, h in before.items():
             signal.signal(s, h)
 
@@ -141,8 +156,9 @@ def tool_main(
                 sys.stderr.flush()
                 os._exit(128 + signum)
 
+            received: list[int] = []
             try:
-                with interruptible(children, stuck):
+                with interruptible(children, stuck, received):
                     return main(*args, **kwargs)
             except Interrupted as err:
                 # what the tool added on its way out (where a partial output is kept)
@@ -150,6 +166,14 @@ def tool_main(
                 if said.acquire(blocking=False):
                     print(f'{prog}: interrupted ({err.name}); {extra or note}', file=sys.stderr)
                 return err.code
+            except BaseException:
+                if not received:
+                    raise
+                # the signal's Interrupted was lost (see interruptible); this is its doing
+                if said.acquire(blocking=False):
+                    name = signal.Signals(received[0]).name
+                    print(f'{prog}: interrupted ({name}); {note}', file=sys.stderr)
+                return 128 + received[0]
 
         return run
 
