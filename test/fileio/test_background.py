@@ -1,13 +1,43 @@
-"""io/background: a forked process that prepares at once and answers one call."""
+"""io/background: a forked process that prepares at once and answers one call; where no
+process may be forked (a daemonic process, other threads running), the caller."""
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
+import threading
 import time
 
 import pytest
 from conftest import alive
 from phrii_sim_node.io.background import Background, BackgroundError
+
+# run in a fresh interpreter: the test runner itself has threads (then nothing is forked)
+FORKED = """
+import json, os, sys, time
+from phrii_sim_node.io.background import Background, BackgroundError
+sys.path[:0] = [{here!r}, {root!r}]
+from test_background import _pid_and_double, _fails
+
+out = {{'me': os.getpid()}}
+with Background(lambda: time.sleep(0.2)) as bg:
+    bg.submit(_pid_and_double, 21)
+    out['pid'], out['value'] = bg.result()
+with Background() as bg:
+    bg.submit(_fails, 3)
+    try:
+        bg.result()
+    except BackgroundError as err:
+        out['error'] = str(err).strip().splitlines()[-1]
+bg = Background(lambda: time.sleep(30))  # still preparing when closed
+out['preparing'] = bg._proc.pid
+t0 = time.monotonic()
+bg.close()
+out['closed_in'] = time.monotonic() - t0
+print(json.dumps(out))
+"""
 
 
 def _pid_and_double(x: int) -> tuple[int, int]:
@@ -19,27 +49,15 @@ def _fails(x: int) -> int:
     raise ValueError(msg)
 
 
-def test_the_call_runs_in_another_process_after_prepare() -> None:
-    with Background(lambda: time.sleep(0.2)) as bg:
-        bg.submit(_pid_and_double, 21)
-        pid, value = bg.result()
-    assert value == 42 and pid != os.getpid()
-    assert not alive(pid)
-
-
-def test_a_failed_call_raises_with_its_traceback() -> None:
-    with Background() as bg, pytest.raises(BackgroundError, match='ValueError: no figure for 3'):
-        bg.submit(_fails, 3)
-        bg.result()
-
-
-def test_closed_without_a_call_it_ends_at_once() -> None:
-    bg = Background(lambda: time.sleep(30))  # still preparing
-    pid = bg._proc.pid
-    assert pid is not None
-    t0 = time.monotonic()
-    bg.close()
-    assert not alive(pid) and time.monotonic() - t0 < 10
+def test_forked_it_prepares_answers_reports_and_ends() -> None:
+    here = os.path.dirname(os.path.abspath(__file__))
+    script = FORKED.format(here=here, root=os.path.dirname(here))
+    p = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out['value'] == 42 and out['pid'] != out['me'] and not alive(out['pid'])
+    assert out['error'] == 'ValueError: no figure for 3'
+    assert not alive(out['preparing']) and out['closed_in'] < 5.0
 
 
 def test_in_a_daemonic_process_the_call_runs_in_the_caller() -> None:
@@ -61,17 +79,17 @@ def test_in_a_daemonic_process_the_call_runs_in_the_caller() -> None:
     assert p.exitcode == 0 and value == 8 and pid == here
 
 
-def test_from_a_thread_the_call_runs_in_that_thread() -> None:
-    import threading
-
-    got: list[tuple[int, int]] = []
-
-    def task() -> None:
-        with Background() as bg:
+def test_beside_other_threads_the_call_runs_in_the_caller() -> None:
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)  # as a Dask worker's or a test runner's
+    other.start()
+    try:
+        with Background(lambda: time.sleep(30)) as bg:
             bg.submit(_pid_and_double, 5)
-            got.append(bg.result())
-
-    t = threading.Thread(target=task)
-    t.start()
-    t.join(30)
-    assert got == [(os.getpid(), 10)]
+            assert bg.result() == (os.getpid(), 10)
+        with Background() as bg, pytest.raises(BackgroundError, match='no figure for 2'):
+            bg.submit(_fails, 2)
+            bg.result()
+    finally:
+        stop.set()
+        other.join()

@@ -6,7 +6,7 @@ first fit) leave idle, and the call itself beside whatever the tool does after h
 it over. The call's arguments and result travel by pipe (pickled), so they are plain
 data. The process is a multiprocessing child: :func:`.interrupt.end_children` ends it
 on Ctrl-C or ``kill``, and closing the :class:`Background` ends it otherwise. Where a
-process may not be forked (a daemonic process, a thread other than the main one) the call
+process may not be forked (a daemonic process, or one with other threads running) the call
 runs in the caller, when its result is asked for.
 """
 
@@ -51,10 +51,11 @@ class Background:
         self._submitted = False
         self._call: tuple[Callable[..., Any], tuple[Any, ...]] | None = None
         self._proc: Any = None
-        if mp.current_process().daemon or threading.current_thread() is not threading.main_thread():
+        if mp.current_process().daemon or threading.active_count() > 1:
             # a daemonic process (a Dask worker's under its nanny, a pool's) may not have
-            # children, and a fork from a task thread (a Dask worker's) would copy locks
-            # that other threads hold: the call then runs here, when its result is asked
+            # children, and a fork beside other threads (a Dask worker's, a test runner's)
+            # copies the locks they hold: the child can hang on one before its first
+            # bytecode. The call then runs here, when its result is asked for
             return
         ctx = mp.get_context('fork')
         self._conn, child = ctx.Pipe()
@@ -77,7 +78,10 @@ class Background:
         ended without answering."""
         if self._call is not None:  # no process: run here
             fn, args = self._call
-            return fn(*args)
+            try:
+                return fn(*args)
+            except Exception as err:
+                raise BackgroundError(traceback.format_exc()) from err
         try:
             ok, value = self._conn.recv()
         except EOFError as err:
@@ -92,8 +96,8 @@ class Background:
         if self._proc is None:
             return
         self._conn.close()
-        if not self._submitted:
-            self._proc.terminate()
+        if not self._submitted:  # only preparing: nothing of it to keep
+            self._proc.kill()
         self._proc.join(5.0)
         if self._proc.is_alive():
             self._proc.kill()
