@@ -1016,10 +1016,11 @@ def anatomy_sensitivity(
 def fragile_names(checks: list[tuple[dict[str, Any], str]], res: Result) -> dict[str, str]:
     """The named effects that a recheck (:func:`recheck`'s 'effects', with what it varied)
     no longer qualifies: {effect: why}. Such a name rests on the priors or the anatomy
-    being more exact than they are known. On the held-out suites of other hands (55
-    sessions, their anatomy measured) the two wrong first names failed a recheck
-    (stiffening on a null, 9401: both anatomy draws; strap elasticity for series
-    compliance, 10152: the widened priors) and none of the 20 right ones did."""
+    being more exact than they are known. On 55 sessions of other hands, their anatomy
+    measured (suites 9300-10155: this rule's calibration, docs/gap.md), the two wrong
+    first names failed a recheck (stiffening on a null, 9401: both anatomy draws; strap
+    elasticity for series compliance, 10152: the widened priors) and none of the 20
+    right ones did."""
     out: dict[str, str] = {}
     for check, what in checks:
         for e, v in check.get('effects', {}).items():
