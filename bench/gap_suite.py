@@ -50,6 +50,7 @@ MODEL: list[str] = []  # --model: the analysis network (default: the shipped one
 ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
 DECIDE = 0  # --decide: sessions written and analysed after an undecided outcome
+FAT_SD: float | None = None  # --fat-sd
 SENSITIVITY = False  # --sensitivity: the runs recheck their names (the default run)
 #: the outcomes after which the report proposes a next session (--decide runs it)
 UNDECIDED = ('ambiguous', 'model_form_error')
@@ -142,7 +143,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
     opts = [*([] if SENSITIVITY else ['--no-sensitivity']), '--jobs', str(JOBS), *MODEL]
     if ANATOMY_SD is not None:  # what the experimenter measured on this hand
         anat = tmp / f'{name}_ANATOMY.yaml'
-        anat.write_text(anatomy_of(hidden, *ANATOMY_SD))
+        anat.write_text(anatomy_of(hidden, *ANATOMY_SD, FAT_SD))
         opts += ['--anatomy', str(anat)]
     run = [*GAP, 'run', '--measured', str(bag), '--out', str(out), *opts]
     proc = subprocess.run(run, capture_output=True, text=True, check=False)
@@ -295,9 +296,13 @@ def deciding(
     return steps
 
 
-def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
+def anatomy_of(
+    truth_text: str, sd_centre_m: float, sd_scale: float, sd_fat: float | None = None
+) -> str:
     """The measured anatomy of a session's truth (the subject's network, its hand scale
-    and centres with seeded measurement error: what ``synth --anatomy`` writes)."""
+    and centres with seeded measurement error, and with ``sd_fat`` its dorsal fat layer's
+    thickness: what ``synth --anatomy [--fat-sd]`` writes)."""
+    from phrii_sim_node.cli.gap import FAT
     from phrii_sim_node.core.network import parse_network
     from phrii_sim_node.gap.synth import measured_anatomy
     from phrii_sim_node.gap.truth.subject import subject_doc
@@ -310,7 +315,11 @@ def anatomy_of(truth_text: str, sd_centre_m: float, sd_scale: float) -> str:
     subj = t.get('subject')
     net = parse_network(subject_doc(doc, subj) if subj else doc)
     scale = float(subj['hand_size']) if subj else 1.0
-    return dump_yaml(measured_anatomy(net, scale, int(t['seed']), sd_centre_m, sd_scale).as_dict())
+    fat = None
+    if sd_fat is not None:
+        fat = {FAT: float(subj['subcutaneous_thickness']) if subj else 1.0}
+    sds = (sd_centre_m, sd_scale, fat, sd_fat or 0.0)
+    return dump_yaml(measured_anatomy(net, scale, int(t['seed']), *sds).as_dict())
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
@@ -473,6 +482,11 @@ def main() -> int:
         metavar=('CENTRE_M', 'SCALE'),
         help="run each session with the subject's measured anatomy, measured with this error",
     )
+    ap.add_argument(
+        '--fat-sd',
+        type=float,
+        help='with --anatomy-sd: the dorsal fat layer measured too, with this relative sd',
+    )
     ap.add_argument('--engine', choices=('core', 'winkler'), help='one kind of truth only')
     ap.add_argument(
         '--hide',
@@ -496,7 +510,7 @@ def main() -> int:
         'analyse the sessions together, up to K times',
     )
     args = ap.parse_args()
-    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE, SENSITIVITY
+    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE, SENSITIVITY, FAT_SD
     DETECTABLE = detectable_ranges(Path(args.detectable)) if args.detectable else None
     if args.rescore:
         return rescore(args.rescore)
@@ -504,6 +518,7 @@ def main() -> int:
         return tally_files(args.tally)
     DECIDE = args.decide
     SENSITIVITY = args.sensitivity
+    FAT_SD = args.fat_sd
     ANATOMY_SD = tuple(args.anatomy_sd) if args.anatomy_sd else None
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs

@@ -127,6 +127,9 @@ def test_geometry_written_into_a_config_parses_back(net: Network) -> None:
         ({'sd': {'centre_m': -0.001}}, 'sd.centre_m: -0.001 is outside'),
         ({'sd': {'angle': 0.1}}, 'sd: expected a mapping with'),
         ({'hand_size': 1.0}, "unknown key(s) ['hand_size']"),
+        ({'layers': {'subcutaneous_compression': 5.0}}, 'layers.subcutaneous_compression: 5.0'),
+        ({'layers': [1.2]}, 'layers: expected a mapping'),
+        ({'sd': {'layer': -0.1}}, 'sd.layer: -0.1 is outside'),
     ],
 )
 def test_bad_anatomy_is_rejected_naming_the_field(doc: object, needle: str) -> None:
@@ -226,3 +229,40 @@ def test_a_draw_of_the_measurement_error() -> None:
     s = np.array([x.hand_scale / 1.05 - 1.0 for x in draws])
     assert s.std() == pytest.approx(0.01, rel=0.15)
     assert draws[0].priors == a.priors and draws[0].sd_centre_m == a.sd_centre_m
+
+
+def test_a_measured_layer_is_scaled_at_every_site_and_written_back(net: Network) -> None:
+    fat = 'subcutaneous_compression'
+    a = parse_anatomy({'layers': {fat: 1.4}, 'sd': {'layer': 0.1}})
+    assert parse_anatomy(a.as_dict()) == a
+    p = personalise(net, a)
+    n_fat = 0
+    for before, after in zip(net.sites, p.sites, strict=True):
+        for x, y in zip(
+            (*before.normal_layers, *before.tangential_layers),
+            (*after.normal_layers, *after.tangential_layers),
+            strict=True,
+        ):
+            assert y.thickness_m == (1.4 * x.thickness_m if x.material == fat else x.thickness_m)
+            n_fat += x.material == fat
+    assert n_fat >= 2  # the dorsal sites of both plates
+    doc = load_yaml(CONFIG.read_text())
+    assert parse_network(write_geometry(doc, p)).sites == p.sites
+    with pytest.raises(ConfigError, match=r"layers: material\(s\) \['bone'\] in no layer"):
+        personalise(net, Anatomy(layers={'bone': 1.1}))
+
+
+def test_a_layer_is_drawn_after_the_rest_with_its_own_error() -> None:
+    from phrii_sim_node.core.anatomy import perturbed
+
+    base = Anatomy(1.0, {'metacarpal_plate': -0.04}, 0.01, 0.0005)
+    fat = replace(base, layers={'subcutaneous_compression': 1.3}, sd_layer=0.1)
+    a = perturbed(base, np.random.default_rng(3))
+    b = perturbed(fat, np.random.default_rng(3))
+    assert (a.hand_scale, a.centres_m) == (b.hand_scale, b.centres_m)  # the same draws
+    draws = [
+        perturbed(fat, np.random.default_rng(k)).layers['subcutaneous_compression']
+        for k in range(400)
+    ]
+    assert np.mean(draws) == pytest.approx(1.3, abs=0.02)
+    assert np.std(draws) == pytest.approx(0.13, rel=0.15)

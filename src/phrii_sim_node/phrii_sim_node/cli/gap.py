@@ -56,6 +56,9 @@ from ..io.outdir import check_replaceable, output_folder
 from ..io.stiffness_map import read_map_spread
 from ..io.yamlio import check_writable_dir, dump_yaml, load_yaml, write_text_atomic
 
+#: the material of the dorsal fat layer, whose thickness synth --fat-sd measures
+FAT = 'subcutaneous_compression'
+
 #: what a run and a plan write into their folders (an earlier run's folder is replaced whole)
 RUN_OWNS = ('report.json', 'report.md', '*.png', 'augmented_model.yaml', 'next_experiment.*')
 PLAN_OWNS = ('power.json', 'power.md')
@@ -249,7 +252,11 @@ def cmd_synth(args: argparse.Namespace) -> int:
     if args.anatomy:
         check_writable_dir(Path(args.anatomy).parent)
         scale = float(subj['hand_size']) if subj is not None else 1.0
-        anat = measured_anatomy(net, scale, args.seed, *args.anatomy_sd).as_dict()
+        fat = None
+        if args.fat_sd is not None:  # the dorsal fat layer, by ultrasound
+            fat = {FAT: float(subj['subcutaneous_thickness']) if subj is not None else 1.0}
+        sds = (*args.anatomy_sd, fat, args.fat_sd or 0.0)
+        anat = measured_anatomy(net, scale, args.seed, *sds).as_dict()
     protocol = protocol_named(args.protocol)
     opts = SynthOptions(
         torque_rate_hz=args.torque_rate,
@@ -415,6 +422,13 @@ def parser() -> argparse.ArgumentParser:
         default=(0.0005, 0.01),
         metavar=('CENTRE_M', 'SCALE'),
         help='measurement error (sd) of the centres [m] and of the hand scale [1]',
+    )
+    s.add_argument(
+        '--fat-sd',
+        type=float,
+        metavar='REL',
+        help="with --anatomy: the dorsal fat layer's thickness measured too (as by "
+        'ultrasound), with this relative error (sd), e.g. 0.1',
     )
     s.add_argument(
         '--noise-rotation', type=float, default=SynthOptions.rotation_noise_rad, help='[rad]'

@@ -4,8 +4,9 @@ plate and strap sits along its bone, as measured on the subject wearing the devi
 Another hand differs from the shipped network most by geometry (docs/gap.md, "Where
 another hand's misfit comes from": the plates' placement alone leaves 5.4 sigma of
 misfit, hand size 2.2, tissue thicknesses 1.5), and geometry is what an experimenter can
-measure with a ruler or the motion capture at rest. Tissue thickness, moduli and curve
-shapes are not measured here: they stay the network's (and its priors').
+measure with a ruler or the motion capture at rest; a tissue layer's thickness can be
+measured by ultrasound. Moduli and curve shapes are not measured here: they stay the
+network's (and its priors').
 
 - ``hand_scale`` multiplies every node position and every joint origin (the hand's
   length over the network's). Device dimensions (plate contact lengths, layer
@@ -15,6 +16,9 @@ shapes are not measured here: they stay the network's (and its priors').
   plate; linkage joints stay), a strap's group is its anchor nodes off the attachments
   (the palmar side). The group's nodes are moved along that axis so that their mean
   lands there, after scaling. :func:`centres` gives the network's own values.
+- ``layers`` gives, per material, the measured thickness of its layers over the
+  network's (e.g. ``subcutaneous_compression: 1.3``: the dorsal fat 1.3x as thick), at
+  every site; ``sd.layer`` is that measurement's relative standard deviation.
 - ``sd`` states the measurement's standard deviations (reported, not fitted).
 - ``priors`` (the config's form) are what was *not* measured on this subject, fitted
   within their ranges beside the network's own priors: on another hand the ordinary
@@ -33,8 +37,8 @@ from .errors import ConfigError
 from .model import compile_model, reference_bone_poses
 from .network import Network, Prior, _num, parse_priors
 
-KEYS = {'hand_scale', 'centres_m', 'sd', 'priors', 'synthetic', 'note'}
-SD_KEYS = {'hand_scale', 'centre_m'}
+KEYS = {'hand_scale', 'centres_m', 'layers', 'sd', 'priors', 'synthetic', 'note'}
+SD_KEYS = {'hand_scale', 'centre_m', 'layer'}
 
 
 @dataclass(frozen=True)
@@ -46,6 +50,8 @@ class Anatomy:
     synthetic: bool = False
     note: str = ''
     priors: tuple[Prior, ...] = ()
+    layers: dict[str, float] = field(default_factory=dict)
+    sd_layer: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         """The file's form (``parse_anatomy(a.as_dict()) == a``)."""
@@ -54,6 +60,9 @@ class Anatomy:
             'centres_m': dict(self.centres_m),
             'sd': {'hand_scale': self.sd_hand_scale, 'centre_m': self.sd_centre_m},
         }
+        if self.layers:
+            out['layers'] = dict(self.layers)
+            out['sd']['layer'] = self.sd_layer
         if self.priors:
             out['priors'] = {p.name: p.as_dict() for p in self.priors}
         if self.synthetic:
@@ -83,6 +92,10 @@ def parse_anatomy(doc: Any) -> Anatomy:
     if not isinstance(sd, dict) or set(sd) - SD_KEYS:
         msg = f'sd: expected a mapping with {sorted(SD_KEYS)}, got {sd!r}'
         raise ConfigError(msg)
+    layers = doc.get('layers', {}) or {}
+    if not isinstance(layers, dict):
+        msg = f'layers: expected a mapping of material name to thickness ratio, got {layers!r}'
+        raise ConfigError(msg)
     return Anatomy(
         scale,
         cm,
@@ -91,6 +104,9 @@ def parse_anatomy(doc: Any) -> Anatomy:
         bool(doc.get('synthetic', False)),
         str(doc.get('note', '')),
         parse_priors(doc.get('priors', {})),
+        # a layer a third or three times the network's is another tissue, not this one's
+        {str(k): _num(v, f'layers.{k}', 0.3, 3.0) for k, v in layers.items()},
+        _num(sd.get('layer', 0.0), 'sd.layer', 0.0, 0.5),
     )
 
 
@@ -132,6 +148,12 @@ def personalise(net: Network, anat: Anatomy) -> Network:
     if unknown:
         msg = f'centres_m: unknown group(s) {unknown} (this network has: {sorted(known)})'
         raise ConfigError(msg)
+    used = {lay.material for st in net.sites for lay in st.normal_layers}
+    used |= {lay.material for st in net.sites for lay in st.tangential_layers}
+    unknown = sorted(set(anat.layers) - used)
+    if unknown:
+        msg = f'layers: material(s) {unknown} in no layer of this network (it has: {sorted(used)})'
+        raise ConfigError(msg)
     clash = sorted({p.name for p in anat.priors} & {p.name for p in net.priors})
     if clash:
         msg = f'priors: {clash} already priors of the network'
@@ -152,6 +174,7 @@ def personalise(net: Network, anat: Anatomy) -> Network:
             replace(b, joint_origin_m=tuple(s * v for v in b.joint_origin_m)) for b in net.bones
         ),
         nodes=tuple(replace(n, position_m=tuple(map(float, nodes[n.name]))) for n in net.nodes),
+        sites=tuple(_layers_scaled(st, anat.layers) for st in net.sites),
         priors=(*net.priors, *anat.priors),
     )
     try:  # every prior path is one the model knows (the error lists them)
@@ -162,22 +185,39 @@ def personalise(net: Network, anat: Anatomy) -> Network:
     return out
 
 
-def perturbed(anat: Anatomy, rng: np.random.Generator) -> Anatomy:
-    """The anatomy with one draw of its stated measurement error (Gaussian, each centre
-    on its own)."""
+def _layers_scaled(site: Any, layers: dict[str, float]) -> Any:
+    """``site`` with the thickness of each layer of a material in ``layers`` scaled."""
+    if not layers:
+        return site
     return replace(
-        anat,
-        hand_scale=anat.hand_scale * (1.0 + anat.sd_hand_scale * float(rng.standard_normal())),
-        centres_m={
-            g: c + anat.sd_centre_m * float(rng.standard_normal())
-            for g, c in anat.centres_m.items()
-        },
+        site,
+        normal_layers=tuple(
+            replace(lay, thickness_m=lay.thickness_m * layers.get(lay.material, 1.0))
+            for lay in site.normal_layers
+        ),
+        tangential_layers=tuple(
+            replace(lay, thickness_m=lay.thickness_m * layers.get(lay.material, 1.0))
+            for lay in site.tangential_layers
+        ),
     )
 
 
+def perturbed(anat: Anatomy, rng: np.random.Generator) -> Anatomy:
+    """The anatomy with one draw of its stated measurement error (Gaussian, each centre
+    and each layer on its own)."""
+    hand_scale = anat.hand_scale * (1.0 + anat.sd_hand_scale * float(rng.standard_normal()))
+    centres_m = {
+        g: c + anat.sd_centre_m * float(rng.standard_normal()) for g, c in anat.centres_m.items()
+    }
+    layers = {  # drawn after the rest: without layers, the same draws as before
+        m: v * (1.0 + anat.sd_layer * float(rng.standard_normal())) for m, v in anat.layers.items()
+    }
+    return replace(anat, hand_scale=hand_scale, centres_m=centres_m, layers=layers)
+
+
 def write_geometry(doc: dict[str, Any], net: Network) -> dict[str, Any]:
-    """``doc`` (a network document, not changed) with the node positions and joint
-    origins of ``net``: a personalised network written as a config."""
+    """``doc`` (a network document, not changed) with the node positions, joint origins
+    and layer thicknesses of ``net``: a personalised network written as a config."""
     out = dict(doc)
     out['nodes'] = {k: dict(v) for k, v in doc['nodes'].items()}
     for n in net.nodes:
@@ -186,4 +226,13 @@ def write_geometry(doc: dict[str, Any], net: Network) -> dict[str, Any]:
     for b in net.bones:
         if b.parent is not None:
             out['bones'][b.name]['joint_origin_m'] = [float(v) for v in b.joint_origin_m]
+    out['sites'] = {k: dict(v) for k, v in doc['sites'].items()}
+    for st in net.sites:
+        d = out['sites'][st.name]
+        thick = {
+            'normal_layers': [lay.thickness_m for lay in st.normal_layers],
+            'tangential_layers': [lay.thickness_m for lay in st.tangential_layers],
+        }
+        for key, hs in thick.items():
+            d[key] = [{**dict(y), 'thickness_m': float(h)} for y, h in zip(d[key], hs, strict=True)]
     return out

@@ -179,25 +179,44 @@ UNMEASURED = (
 
 
 def measured_anatomy(
-    truth: Network, hand_scale: float, seed: int, sd_centre_m: float, sd_scale: float
+    truth: Network,
+    hand_scale: float,
+    seed: int,
+    sd_centre_m: float,
+    sd_scale: float,
+    layers: dict[str, float] | None = None,
+    sd_layer: float = 0.0,
 ) -> Anatomy:
     """What an experimenter would measure on a synthetic subject: the hand scale and the
     groups' centres of its truth network, each with a Gaussian measurement error of the
     given sd, drawn from a stream of its own (``seed``: the session's; the session does
-    not change), and what they would declare unmeasured (:data:`UNMEASURED`)."""
-    sds = (sd_centre_m, sd_scale)
+    not change), and what they would declare unmeasured (:data:`UNMEASURED`). With
+    ``layers`` ({material: true thickness over the network's}), those layers measured
+    too, with relative sd ``sd_layer`` (a stream of their own: the rest is unchanged)."""
+    sds = (sd_centre_m, sd_scale, sd_layer)
     if not all(math.isfinite(v) and v >= 0 for v in sds):
-        msg = f'anatomy measurement sd {sd_centre_m} m, {sd_scale}: expected finite numbers >= 0'
+        msg = (
+            f'anatomy measurement sd {sd_centre_m} m, {sd_scale}, {sd_layer}: '
+            'expected finite numbers >= 0'
+        )
         raise ConfigError(msg)
     rng = np.random.default_rng([seed, 5])
+    hand = hand_scale * (1.0 + sd_scale * float(rng.standard_normal()))
+    cm = {g: c + sd_centre_m * float(rng.standard_normal()) for g, c in centres(truth).items()}
+    lrng = np.random.default_rng([seed, 6])
+    measured = {
+        m: v * (1.0 + sd_layer * float(lrng.standard_normal())) for m, v in (layers or {}).items()
+    }
     return Anatomy(
-        hand_scale * (1.0 + sd_scale * float(rng.standard_normal())),
-        {g: c + sd_centre_m * float(rng.standard_normal()) for g, c in centres(truth).items()},
+        hand,
+        cm,
         sd_scale,
         sd_centre_m,
         synthetic=True,
         note="SYNTHETIC: the synthetic subject's geometry plus measurement error (phrii-gap synth)",
         priors=UNMEASURED,
+        layers=measured,
+        sd_layer=sd_layer if measured else 0.0,
     )
 
 
