@@ -35,3 +35,5 @@ def test_the_measured_dorsal_fat_takes_up_the_misfit_of_a_thick_fat_layer(
     before, after = centres_only['baseline']['heldout_rmse'], with_fat['baseline']['heldout_rmse']
     assert after < 0.5 * before, (before, after)
     assert with_fat['selected'] == []
+    md = (Path(with_fat['_out']) / 'report.md').read_text()
+    assert f'subcutaneous_compression {measured:.3g}x' in md

@@ -595,6 +595,14 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
             m = an['centres_m'].get(g)
             lines.append(f'| {g} | {1e3 * c:.1f} | {"-" if m is None else f"{1e3 * m:.1f}"} |')
         lines.append('')
+        if an.get('layers'):
+            measured = ', '.join(f'{k} {v:.3g}x' for k, v in an['layers'].items())
+            sd = an['sd'].get('layer', 0.0)
+            lines += [
+                f"Layers measured (thickness over the network's, sd {100 * sd:.0f}%): "
+                f'{measured}; scaled at every site.',
+                '',
+            ]
         sens = an.get('sensitivity')
         if sens:
             n = len(sens['draws'])
