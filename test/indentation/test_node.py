@@ -140,6 +140,20 @@ def test_bag_replay(
             10.0,
             'an OK diagnostic',
         )
+        # parameters are read at start: a set at run time is refused, not silently ignored
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        client = node.create_client(SetParameters, '/indentation_node/set_parameters')
+        assert client.wait_for_service(timeout_sec=20)
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=3000.0)
+        fut = client.call_async(
+            SetParameters.Request(parameters=[Parameter(name='k_indenter', value=value)])
+        )
+        wait_for(node, fut.done, 20.0, 'the parameter service')
+        (res,) = fut.result().results
+        assert not res.successful and 'read-only' in res.reason
+        node.destroy_client(client)
     finally:
         assert stop(proc) == 0, (tmp_path / 'node.log').read_text()
         for s in subs:

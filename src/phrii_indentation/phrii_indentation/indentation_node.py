@@ -51,7 +51,9 @@ ERRORS = (BagError, DataError, AnalysisError, ConfigError, OSError)
 
 
 def _descriptor(p: Param) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=describe(p))
+    # every parameter is read at start-up (topics, the analysis of every session): a set at
+    # run time is refused as read-only rather than accepted and not used
+    d = ParameterDescriptor(description=describe(p), read_only=True)
     if isinstance(p.default, float) and p.lo is not None and p.hi is not None:
         d.floating_point_range = [FloatingPointRange(from_value=p.lo, to_value=p.hi)]
     elif isinstance(p.default, int) and p.lo is not None and p.hi is not None:
