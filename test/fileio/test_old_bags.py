@@ -107,8 +107,8 @@ def _old_bag(
 #: the summary's row of the bag each definition wrote (no standard deviations before
 #: the uncertainty fields)
 ROWS = {
-    'before_uncertainty': '| 5 | +0.30 | 30 | +2.86 | - | 40.0 | - | - | - |',
-    'before_reasons': '| 5 | +0.30 | 30 | +2.86 | 0.057 | 40.0 | 2.00 | 50% | - |',
+    'before_uncertainty': '| 5 | +0.30 | 30 | +2.86 | - | 40.0 | - | - | - | - |',
+    'before_reasons': '| 5 | +0.30 | 30 | +2.86 | 0.057 | 40.0 | 2.00 | 50% | - | - |',
 }
 
 
@@ -133,6 +133,14 @@ def test_bag_of_the_old_definitions_reads(tmp_path: Path, storage: str, cut: str
     # and the summary tool reads it
     text = sim_cli.summary(bag, tmp_path / 'summary')
     assert ROWS[cut] in text, text
+
+
+def test_the_summary_says_why_bands_were_not_trusted(tmp_path: Path) -> None:
+    bag = tmp_path / 'now'
+    _old_bag(bag, 'mcap', None)  # the current definitions: every second band skewed
+    text = sim_cli.summary(bag, tmp_path / 'summary')
+    row = '| 5 | +0.30 | 30 | +2.86 | 0.057 | 40.0 | 2.00 | 50% | - | '
+    assert row + 'skewed:prior:subcutaneous_modulus 50% |' in text, text
 
 
 def test_estimates_compare_with_a_golden_of_an_older_definition(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ import argparse
 import csv
 import io
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -236,8 +237,9 @@ def summary(estimates: Path, out: Path) -> str:
         groups.setdefault(key, []).append(m)
     lines = [
         '| pretension [N] | torque [N m] | estimates | angle [deg] | angle sd [deg] '
-        '| peak pressure [kPa] | peak sd [kPa] | first order trusted | lift-off sites |',
-        '|---|---|---|---|---|---|---|---|---|',
+        '| peak pressure [kPa] | peak sd [kPa] | first order trusted | lift-off sites '
+        '| why not trusted (most often) |',
+        '|---|---|---|---|---|---|---|---|---|---|',
     ]
     table = []
     for (pre, tq), ms in sorted(groups.items()):
@@ -257,13 +259,14 @@ def summary(estimates: Path, out: Path) -> str:
         # with the node's uncertainty off, have none: '-')
         ang_sd = [np.degrees(m.rotation_std[0].z) for m in ms if _has(m, 'rotation_std')]
         pk_sd = [p.peak_pressure_std / 1e3 for p in pk if _has(p, 'pressure_std')]
-        trusted = [bool(m.uncertainty_trusted) for m in ms if _has(m, 'rotation_std')]
+        banded = [m for m in ms if _has(m, 'rotation_std')]
+        trusted = [bool(m.uncertainty_trusted) for m in banded]
         lines.append(
             f'| {pre:g} | {tq:+.2f} | {len(ms)} | {np.mean(ang):+.2f} | '
             f'{f"{np.mean(ang_sd):.3f}" if ang_sd else "-"} | {peak:.1f} | '
             f'{f"{np.mean(pk_sd):.2f}" if pk_sd else "-"} | '
             f'{f"{100.0 * np.mean(trusted):.0f}%" if trusted else "-"} | '
-            f'{", ".join(lifted) or "-"} |'
+            f'{", ".join(lifted) or "-"} | {_untrusted_because(banded)} |'
         )
         table.append((pre, tq, float(np.mean(ang))))
     invalid = len(disp) - len(valid)
@@ -281,6 +284,15 @@ def summary(estimates: Path, out: Path) -> str:
     write_text_atomic(out / 'summary.md', text)
     _summary_plot(valid, press, out)
     return text
+
+
+def _untrusted_because(banded: list[Any]) -> str:
+    """The two reasons most often given for an untrusted band, each with the share of the
+    estimates (with a band) that gave it; '-' for none (or a bag recorded before the
+    messages named them)."""
+    why = Counter(r for m in banded for r in getattr(m, 'untrusted_because', ()))
+    top = why.most_common(2)
+    return ', '.join(f'{r} {100.0 * c / len(banded):.0f}%' for r, c in top) or '-'
 
 
 def _has(msg: Any, field: str) -> bool:
