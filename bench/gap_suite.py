@@ -302,9 +302,8 @@ def anatomy_of(
     """The measured anatomy of a session's truth (the subject's network, its hand scale
     and centres with seeded measurement error, and with ``sd_fat`` its dorsal fat layer's
     thickness: what ``synth --anatomy [--fat-sd]`` writes)."""
-    from phrii_sim_node.cli.gap import FAT
     from phrii_sim_node.core.network import parse_network
-    from phrii_sim_node.gap.synth import measured_anatomy
+    from phrii_sim_node.gap.synth import subject_anatomy
     from phrii_sim_node.gap.truth.subject import subject_doc
     from phrii_sim_node.io.config import default_model_config
     from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
@@ -314,12 +313,8 @@ def anatomy_of(
     doc = load_yaml((made_from if made_from.is_file() else default_model_config()).read_text())
     subj = t.get('subject')
     net = parse_network(subject_doc(doc, subj) if subj else doc)
-    scale = float(subj['hand_size']) if subj else 1.0
-    fat = None
-    if sd_fat is not None:
-        fat = {FAT: float(subj['subcutaneous_thickness']) if subj else 1.0}
-    sds = (sd_centre_m, sd_scale, fat, sd_fat or 0.0)
-    return dump_yaml(measured_anatomy(net, scale, int(t['seed']), *sds).as_dict())
+    anat = subject_anatomy(net, subj, int(t['seed']), sd_centre_m, sd_scale, sd_fat)
+    return dump_yaml(anat.as_dict())
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:

@@ -39,15 +39,15 @@ from ..gap.runner import Runner
 from ..gap.synth import (
     SynthOptions,
     draw_effect,
-    measured_anatomy,
     protocol_named,
+    subject_anatomy,
     subject_of,
     synthesize,
     truth_of,
     write_synthetic,
 )
 from ..gap.truth.subject import draw_subject, subject_doc
-from ..gap.workflow import Options, analyse, anatomy_sensitivity, withdraw_fragile
+from ..gap.workflow import Options, analyse, anatomy_sensitivity, withdraw_anatomy_fragile
 from ..io.background import Background
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
@@ -55,9 +55,6 @@ from ..io.interrupt import tool_main
 from ..io.outdir import check_replaceable, output_folder
 from ..io.stiffness_map import read_map_spread
 from ..io.yamlio import check_writable_dir, dump_yaml, load_yaml, write_text_atomic
-
-#: the material of the dorsal fat layer, whose thickness synth --fat-sd measures
-FAT = 'subcutaneous_compression'
 
 #: what a run and a plan write into their folders (an earlier run's folder is replaced whole)
 RUN_OWNS = ('report.json', 'report.md', '*.png', 'augmented_model.yaml', 'next_experiment.*')
@@ -137,11 +134,7 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
             # a name that the anatomy's own measurement error undoes is not made
             if not res.picked:
                 named = res.selected
-                draws = [
-                    (d, f'with the anatomy off by its error (draw {k + 1})')
-                    for k, d in enumerate(check['draws'])
-                ]
-                res = withdraw_fragile(res, draws)
+                res = withdraw_anatomy_fragile(res, check)
                 extra_an['withdrawn'] = [e for e in named if e not in res.selected]
         extra['anatomy'] = extra_an
     if figures is not None:  # drawn while the next session is chosen
@@ -251,12 +244,8 @@ def cmd_synth(args: argparse.Namespace) -> int:
     anat = None
     if args.anatomy:
         check_writable_dir(Path(args.anatomy).parent)
-        scale = float(subj['hand_size']) if subj is not None else 1.0
-        fat = None
-        if args.fat_sd is not None:  # the dorsal fat layer, by ultrasound
-            fat = {FAT: float(subj['subcutaneous_thickness']) if subj is not None else 1.0}
-        sds = (*args.anatomy_sd, fat, args.fat_sd or 0.0)
-        anat = measured_anatomy(net, scale, args.seed, *sds).as_dict()
+        sd_centre, sd_scale = args.anatomy_sd
+        anat = subject_anatomy(net, subj, args.seed, sd_centre, sd_scale, args.fat_sd).as_dict()
     protocol = protocol_named(args.protocol)
     opts = SynthOptions(
         torque_rate_hz=args.torque_rate,

@@ -305,10 +305,6 @@ def augmented_doc(
     return dict(out)
 
 
-#: the figures :func:`draw_figures` draws, in the order report.md shows them
-FIGURES = ('gap_fit.png', 'gap_residuals.png', 'gap_conditions.png')
-
-
 def figure_data(sessions: list[Session], res: Result) -> dict[str, Any]:
     """What :func:`draw_figures` plots, as plain arrays (it may run in another process)."""
     base, final = res.baseline, res.final

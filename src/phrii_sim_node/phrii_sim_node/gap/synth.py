@@ -220,6 +220,27 @@ def measured_anatomy(
     )
 
 
+#: the material of the dorsal fat layer, whose thickness ``synth --fat-sd`` measures
+FAT = 'subcutaneous_compression'
+
+
+def subject_anatomy(
+    truth: Network,
+    subj: dict[str, Any] | None,
+    seed: int,
+    sd_centre_m: float,
+    sd_scale: float,
+    sd_fat: float | None = None,
+) -> Anatomy:
+    """:func:`measured_anatomy` of a synthetic subject (``subj``: its draw; None: the
+    shipped hand) at its hand scale; with ``sd_fat``, its dorsal fat layer measured too."""
+    scale = float(subj['hand_size']) if subj else 1.0
+    fat = None
+    if sd_fat is not None:  # as by ultrasound
+        fat = {FAT: float(subj['subcutaneous_thickness']) if subj else 1.0}
+    return measured_anatomy(truth, scale, seed, sd_centre_m, sd_scale, fat, sd_fat or 0.0)
+
+
 def truth_of(net: Network, path: Path) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
     """The hidden effects and the priors of an earlier synthetic session's TRUTH.yaml (the
     same subject in a new session)."""

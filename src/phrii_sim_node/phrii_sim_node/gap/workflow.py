@@ -444,7 +444,7 @@ def _longest_first(job: Job) -> tuple[bool, bool]:
 def fit_many(
     net: Network,
     sessions: list[Session],
-    jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]],
+    jobs: list[Job],
     n_jobs: int,
 ) -> list[Fit]:
     """Fits in parallel processes (fork: the runners' warm starts come along)."""
@@ -470,9 +470,7 @@ def refine(
     # tempered: under model-form error every candidate lowers the bare BIC (by thousands on
     # a mismatched subject), and refining them all cost 166 s of a 136 s session's run
     todo = [i for i, f in enumerate(fits) if earns_refit(current, f)]
-    jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
-        (fits[i].effects, fits[i].values, None, opts.baseline_nfev) for i in todo
-    ]
+    jobs: list[Job] = [(fits[i].effects, fits[i].values, None, opts.baseline_nfev) for i in todo]
     out = list(fits)
     for i, f in zip(todo, fit_many(net, sessions, jobs, opts.jobs), strict=True):
         if f.bic < out[i].bic:
@@ -890,9 +888,7 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
                 )
             )
             break
-        jobs: list[tuple[tuple[str, ...], dict[str, float], str | None, int]] = [
-            ((*selected, e), current.values, e, opts.max_nfev) for e in todo
-        ]
+        jobs: list[Job] = [((*selected, e), current.values, e, opts.max_nfev) for e in todo]
         seeds = [int(v) for v in rng.integers(0, 2**31, len(todo))]
         cands = candidates_of(net, sessions, jobs, current, misfit_p, seeds, opts)
         cands.sort(key=lambda c: -c.evidence)
@@ -948,20 +944,21 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
         if ambiguous or picked:
             break
     res = Result(baseline, current, rounds, selected, ambiguous, gap_p, picked=picked)
-    res.outcome = (
-        'ambiguous'
-        if ambiguous
-        else 'named'
-        if selected and not picked
-        else 'fits'
-        if gap_p >= GAP_P
-        else 'model_form_error'
-    )
+    res.outcome = outcome_of(res)
     if opts.sensitivity and res.outcome != 'fits':
         res.sensitivity = sensitivity(net, sessions, res, opts)
         if not picked:
-            res = withdraw_fragile(res, [(res.sensitivity, 'with wider priors')])
+            res = withdraw_fragile(res, [(res.sensitivity, WIDER)])
     return res
+
+
+def outcome_of(res: Result) -> str:
+    """named | ambiguous | fits | model_form_error, from what ``res`` selected."""
+    if res.ambiguous:
+        return 'ambiguous'
+    if res.selected and not res.picked:
+        return 'named'
+    return 'fits' if res.gap_p >= GAP_P else 'model_form_error'
 
 
 def withdraw_fragile(res: Result, checks: list[tuple[dict[str, Any], str]]) -> Result:
@@ -977,7 +974,7 @@ def sensitivity(
 ) -> dict[str, Any]:
     """Refit the baseline and the leading candidates with priors widened by WIDEN, judge
     them by the same evidence and share gates, and say whether the outcome would change."""
-    out = recheck(net, sessions, res, opts, WIDEN, 'with wider priors')
+    out = recheck(net, sessions, res, opts, WIDEN, WIDER)
     w = '_widened'  # the report's names (a contract: fields are added, never renamed)
     return {
         'widen_factor': WIDEN,
@@ -992,6 +989,7 @@ def sensitivity(
     }
 
 
+WIDER = 'with wider priors'  # how the widened-prior recheck names itself
 ANATOMY_DRAWS = 2  # draws of the anatomy's measurement error in its sensitivity check
 ANATOMY_SEED = 20261217
 
@@ -1007,10 +1005,22 @@ def anatomy_sensitivity(
     draws = []
     for k in range(ANATOMY_DRAWS):
         variant = personalise(net, perturbed(anat, rng))
-        what = f'with the anatomy off by its error (draw {k + 1})'
+        what = anatomy_draw(k)
         draws.append(recheck(variant, sessions, res, opts, 1.0, what))
     changes = [c for d in draws for c in d['changes']]
     return {'draws': draws, 'outcome_changes': bool(changes), 'changes': changes}
+
+
+def anatomy_draw(k: int) -> str:
+    """How the ``k``-th draw of :func:`anatomy_sensitivity` names itself."""
+    return f'with the anatomy off by its error (draw {k + 1})'
+
+
+def withdraw_anatomy_fragile(res: Result, check: dict[str, Any]) -> Result:
+    """``res`` with a name that a draw of ``check`` (:func:`anatomy_sensitivity`) undoes
+    withdrawn (:func:`withdraw_fragile`)."""
+    draws = [(d, anatomy_draw(k)) for k, d in enumerate(check['draws'])]
+    return withdraw_fragile(res, draws)
 
 
 def fragile_names(checks: list[tuple[dict[str, Any], str]], res: Result) -> dict[str, str]:
@@ -1044,7 +1054,7 @@ def withdraw(res: Result, effect: str, why: str) -> Result:
     rnd.note = f'{effect} withdrawn: {why}'
     keep = res.selected[:k]
     out = Result(res.baseline, rnd.base, rounds, keep, [], res.gap_p, res.sensitivity)
-    out.outcome = 'named' if keep else 'fits' if res.gap_p >= GAP_P else 'model_form_error'
+    out.outcome = outcome_of(out)
     return out
 
 
