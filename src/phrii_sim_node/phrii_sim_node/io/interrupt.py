@@ -149,12 +149,16 @@ def tool_main(
         def run(*args: P.args, **kwargs: P.kwargs) -> int:
             said = threading.Lock()  # one line, from the unwinding or the watchdog
 
-            def stuck(signum: int) -> None:
+            def say(signum: int, text: str = note) -> int:
                 if said.acquire(blocking=False):
                     name = signal.Signals(signum).name
-                    print(f'{prog}: interrupted ({name}); {note}', file=sys.stderr, flush=True)
+                    print(f'{prog}: interrupted ({name}); {text}', file=sys.stderr, flush=True)
+                return 128 + signum
+
+            def stuck(signum: int) -> None:
+                code = say(signum)
                 sys.stderr.flush()
-                os._exit(128 + signum)
+                os._exit(code)
 
             received: list[int] = []
             try:
@@ -163,17 +167,12 @@ def tool_main(
             except Interrupted as err:
                 # what the tool added on its way out (where a partial output is kept)
                 extra = str(err.args[0] if err.args else '').removeprefix(err.name).lstrip('; ')
-                if said.acquire(blocking=False):
-                    print(f'{prog}: interrupted ({err.name}); {extra or note}', file=sys.stderr)
-                return err.code
+                return say(err.signum, extra or note)
             except BaseException:
                 if not received:
                     raise
                 # the signal's Interrupted was lost (see interruptible); this is its doing
-                if said.acquire(blocking=False):
-                    name = signal.Signals(received[0]).name
-                    print(f'{prog}: interrupted ({name}); {note}', file=sys.stderr)
-                return 128 + received[0]
+                return say(received[0])
 
         return run
 
