@@ -155,8 +155,14 @@ def test_indentation_ends_on_ctrl_c(tmp_path: Path) -> None:
     argv = [str(BIN / 'phrii-indentation'), str(fifo), '-o', str(tmp_path / 'map.yaml')]
 
     def reading(p: subprocess.Popen[str]) -> bool:
-        fds = Path(f'/proc/{p.pid}/fd')
-        return any(os.path.realpath(f) == str(fifo) for f in fds.iterdir())
+        # an fd listed here may close before it is read: the tool is starting
+        for f in Path(f'/proc/{p.pid}/fd').iterdir():
+            try:
+                if os.readlink(f) == str(fifo):
+                    return True
+            except OSError:
+                continue
+        return False
 
     keep = os.open(fifo, os.O_RDWR)  # a writer that writes nothing: its reader waits
     try:
