@@ -266,3 +266,21 @@ def test_a_layer_is_drawn_after_the_rest_with_its_own_error() -> None:
     ]
     assert np.mean(draws) == pytest.approx(1.3, abs=0.02)
     assert np.std(draws) == pytest.approx(0.13, rel=0.15)
+
+
+def test_uncertain_when_a_draw_would_move_something() -> None:
+    from phrii_sim_node.core.anatomy import perturbed
+
+    rng = np.random.default_rng(0)
+    layers = {'subcutaneous_compression': 1.3}
+    cases = [
+        (Anatomy(), False),
+        (Anatomy(sd_centre_m=0.001), False),  # no centre measured: nothing to move
+        (Anatomy(centres_m={'metacarpal_plate': -0.04}, sd_centre_m=0.001), True),
+        (Anatomy(sd_hand_scale=0.01), True),
+        (Anatomy(layers=layers), False),
+        (Anatomy(layers=layers, sd_layer=0.1), True),  # the layer's error alone
+    ]
+    for anat, uncertain in cases:
+        assert anat.uncertain is uncertain, anat
+        assert (perturbed(anat, rng) != anat) is uncertain, anat

@@ -123,11 +123,7 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
     files: dict[str, str] = {}
     extra: dict[str, Any] = {}
     if subject is not None:
-        if (
-            not args.no_sensitivity
-            and res.outcome != 'fits'
-            and (anat.sd_centre_m or anat.sd_hand_scale)
-        ):
+        if not args.no_sensitivity and res.outcome != 'fits' and anat.uncertain:
             extra_an['sensitivity'] = check = anatomy_sensitivity(
                 configured, anat, sessions, res, Options(jobs=args.jobs)
             )

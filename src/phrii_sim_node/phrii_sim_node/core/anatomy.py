@@ -53,6 +53,12 @@ class Anatomy:
     layers: dict[str, float] = field(default_factory=dict)
     sd_layer: float = 0.0
 
+    @property
+    def uncertain(self) -> bool:
+        """Some of it has a stated measurement error (:func:`perturbed` moves it)."""
+        layered = bool(self.layers) and self.sd_layer > 0
+        return self.sd_hand_scale > 0 or (bool(self.centres_m) and self.sd_centre_m > 0) or layered
+
     def as_dict(self) -> dict[str, Any]:
         """The file's form (``parse_anatomy(a.as_dict()) == a``)."""
         out: dict[str, Any] = {

@@ -818,6 +818,10 @@ def spin(node: Node) -> None:
             executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # the signal shut the context down while the executor built its wait set: a stop
     finally:
         executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
