@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import cdr
+from . import cdr, mcap
 from .errors import BagError
 
 FloatArray = NDArray[np.float64]
@@ -137,15 +137,33 @@ def _read_raw(
                     )
                     raise BagError(msg)
             chosen = [conns[t] for t in topics if t in conns]
-            raw: dict[str, list[tuple[int, bytes]]] = {c.topic: [] for c in chosen}
-            for conn, t_ns, data in reader.messages(connections=chosen):
-                raw[conn.topic].append((t_ns, bytes(data)))
+            raw = _read_mcap(p, chosen)
+            if raw is None:
+                raw = {c.topic: [] for c in chosen}
+                for conn, t_ns, data in reader.messages(connections=chosen):
+                    raw[conn.topic].append((t_ns, bytes(data)))
     except BagError:
         raise
     except Exception as err:  # rosbags raises many kinds on corrupt or truncated files
         msg = f'Could not read bag {p}: {type(err).__name__}: {err}'
         raise BagError(msg) from err
     return ts, chosen, raw
+
+
+def _read_mcap(p: Path, chosen: list[Any]) -> dict[str, list[tuple[int, bytes]]] | None:
+    """The chosen connections' messages of a one-file MCAP bag read in one pass
+    (:mod:`.mcap`), when that pass reads the file and finds every message rosbags counts;
+    else None (rosbags reads them)."""
+    files = sorted(p.glob('*.mcap'))
+    if storage_of(p) != 'mcap' or len(files) != 1:
+        return None
+    try:
+        got = mcap.read_topics(files[0], {c.topic for c in chosen})
+    except (mcap.UnreadError, OSError):
+        return None
+    if any(len(got[c.topic]) != c.msgcount for c in chosen):
+        return None
+    return got
 
 
 def _decode(p: Path, ts: Any, conn: Any, i: int, data: bytes) -> Any:
