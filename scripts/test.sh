@@ -12,9 +12,22 @@ LINT_PATHS=(src test bench scripts)
 echo '== ruff'
 "$BIN/ruff" check "${LINT_PATHS[@]}"
 "$BIN/ruff" format --check "${LINT_PATHS[@]}"
-echo '== mypy (strict on the ROS-free cores)'
-"$BIN/mypy" src/phrii_sim_node/phrii_sim_node src/phrii_indentation/phrii_indentation
+# mypy runs beside pytest, niced: it takes the cores' idle time (pytest-xdist leaves
+# about a sixth of it while nodes wait on DDS); its output follows pytest's
+MYPY_OUT=$(mktemp)
+MYPY_PID=
+trap '[ -n "$MYPY_PID" ] && kill "$MYPY_PID" 2>/dev/null; rm -f "$MYPY_OUT"' EXIT
+nice -n 10 "$BIN/mypy" src/phrii_sim_node/phrii_sim_node src/phrii_indentation/phrii_indentation \
+  >"$MYPY_OUT" 2>&1 &
+MYPY_PID=$!
 echo '== pytest'
 # both cores (pytest-xdist; each worker on a ROS domain of its own, test/conftest.py);
 # tests of one module share a worker, so a module's fixtures are built once
-"$BIN/python" -m pytest -q -n auto --dist loadscope "$@"
+status=0
+"$BIN/python" -m pytest -q -n auto --dist loadscope "$@" || status=$?
+echo '== mypy (strict on the ROS-free cores)'
+mypy_status=0
+wait "$MYPY_PID" || mypy_status=$?
+cat "$MYPY_OUT"
+[ "$status" -ne 0 ] && exit "$status"
+exit "$mypy_status"

@@ -6,6 +6,7 @@ import os
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -125,11 +126,13 @@ def test_all_cycles_rejected_writes_nothing(
     assert not out.exists()
 
 
-def test_command_in_a_child_process(full_bag: Path, tmp_path: Path) -> None:
+def test_command_in_a_child_process(bag_factory: Callable[..., Path], tmp_path: Path) -> None:
+    # the entry point, on a session of 3 points (the analysis is test_map_and_plot's)
+    bag = bag_factory('mcap', seed=5, n_along=1, n_repetitions=2, lines=('metacarpal_2',))
     out = tmp_path / 'map.yaml'
     env = dict(os.environ)
     r = subprocess.run(
-        [sys.executable, '-m', 'phrii_indentation.cli', str(full_bag), '-o', str(out)],
+        [sys.executable, '-m', 'phrii_indentation.cli', str(bag), '-o', str(out)],
         capture_output=True,
         text=True,
         env=env,

@@ -58,7 +58,7 @@ def test_replay_gives_one_estimate_per_input_equal_to_offline(
         )
     else:
         bag = tmp_path / 'session'
-        n, rate, extra, t0, hz = small_session(bag, storage), '0.5', [], 100.0, 100.0
+        n, rate, extra, t0, hz = small_session(bag, storage), '1.0', [], 100.0, 100.0
     out = tmp_path / 'estimates'
     env = dict(ros_env)
     env['PATH'] = f'{BIN}{os.pathsep}{env.get("PATH", "")}'
