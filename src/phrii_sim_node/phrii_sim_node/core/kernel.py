@@ -209,14 +209,87 @@ def newton_finished(
     assert _c is not None and rest[5] is None  # (q, lam, slip, relax, factor, dyn, ...)
     max_step = rest[-1]
     res, inp, tail = _solve(model, prep, *rest)
+    fin = _finish(model, layout(model, max_step), _bone_row(prep), inp, tail, res[0])
+    return (*res, fin)
+
+
+def input_template(model: Model, prep: Prepared) -> tuple[FloatArray, FloatArray]:
+    """The input buffer of static solves at ``prep`` (history, Maxwell factor zero) and
+    its bone poses, for :func:`static_solve`: solves whose inputs differ only in their
+    torque-driven terms share them."""
+    U, N = model.n_sites, model.dim * model.n_nodes
+    zero_u = np.zeros(U)
+    inp = _inputs(prep, np.zeros((U, model.dim - 1)), zero_u, zero_u, np.zeros(2 * N + 1))
+    return inp, _bone_row(prep)
+
+
+def static_solve(
+    model: Model,
+    prep: Prepared,
+    template: tuple[FloatArray, FloatArray],
+    q: FloatArray,
+    lam: FloatArray,
+    slip: FloatArray,
+    relax: FloatArray,
+    factor: FloatArray,
+    tol: float,
+    max_iter: int,
+    max_step: float,
+) -> tuple[FloatArray, FloatArray, Forces, int, float, Finished]:
+    """:func:`newton_finished` from ``template``, the input buffer and bone poses of
+    :func:`input_template` (at any ``prep`` of the same non-torque inputs): a copy of the
+    buffer gets ``prep``'s torque-driven terms, the history and the Maxwell factor; the
+    same solve and outputs, without building the buffer again."""
+    assert _c is not None
     lay = layout(model, max_step)
+    N, U, S, kd = lay.N, lay.U, lay.S, model.dim - 1
+    inp = template[0].copy()
+    o = (2 * model.dim + model.dim * kd) * U  # thickening, slip, relax, factor
+    inp[o : o + U] = prep.thickening
+    inp[o + U : o + (1 + kd) * U] = slip.ravel()
+    inp[o + (1 + kd) * U : o + (2 + kd) * U] = relax
+    inp[o + (2 + kd) * U : o + (3 + kd) * U] = factor
+    o_tau = o + (3 + kd) * U + 3 * S + model.dim * len(model.force_node)
+    inp[o_tau : o_tau + len(prep.moment_tau)] = prep.moment_tau
+    q = np.array(q, dtype=float)
+    lam = np.array(lam, dtype=float)
+    ns = (2 + 3 * kd) * U
+    o_site = N + 2 * N * N
+    out = np.empty(o_site + ns + S)
+    status, it, rmax = _c.newton(
+        lay.ints,
+        lay.stat,
+        inp,
+        q,
+        lam,
+        out[:N],
+        out[N : N + N * N].reshape(N, N),
+        out[N + N * N : o_site].reshape(N, N),
+        out[o_site : o_site + ns],
+        out[o_site + ns :],
+        tol,
+        max_iter,
+    )
+    if status != 0:
+        raise SolverError(_FAILED[status].format(max_iter=max_iter, rmax=rmax))
+    forces = _forces(out, N, U, kd, False)
+    fin = _finish(model, lay, template[1], inp, out[o_site:], q)
+    return (q, lam, forces, int(it), float(rmax), fin)
+
+
+def _finish(
+    model: Model, lay: Layout, bone: FloatArray, inp: FloatArray, tail: FloatArray, q: FloatArray
+) -> Finished:
+    """``finish`` in C after a converged static solve (``bone``: :func:`_bone_row`): the
+    history and the outputs."""
+    assert _c is not None
     aints, astat = _attachment_layout(model)
     U, A, d = lay.U, len(model.attachment_names), model.dim
     out = np.empty(finish_len(model))
-    _c.finish(lay.ints, lay.stat, inp, tail, res[0], aints, astat, _bone_row(prep), out)
+    _c.finish(lay.ints, lay.stat, inp, tail, q, aints, astat, bone, out)
     o = (d - 1) * U  # slip (U, d - 1), then relax, state, pressure, translation, rotation
     nr = A if d == 2 else 3 * A
-    fin = Finished(
+    return Finished(
         slip=out[:o].reshape(U, d - 1),
         relax=out[o : o + U],
         state=out[o + U : o + 2 * U].astype(np.int64),
@@ -227,7 +300,6 @@ def newton_finished(
         ),
         strap_tension=out[o + 3 * U + d * A + nr :],
     )
-    return (*res, fin)
 
 
 def finish_len(model: Model) -> int:

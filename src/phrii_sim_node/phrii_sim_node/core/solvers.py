@@ -27,17 +27,21 @@ from scipy.integrate import BDF, DOP853, RK45, OdeSolver, Radau
 from .backend import Backend
 from .errors import SolverError
 from .kernel import forces as kernel_forces
+from .kernel import input_template
 from .kernel import newton as kernel_newton
 from .kernel import newton_finished as kernel_newton_finished
+from .kernel import static_solve as kernel_static_solve
 from .model import (
     Forces,
     Model,
     Prepared,
     angle_inputs,
+    cached,
     contact_states,
     evaluate,
     friction_bound,
     friction_bound_list,
+    input_loads,
     odd_curve,
     prepare_inputs,
     shear_gate,
@@ -248,6 +252,50 @@ def fastened_lengths(
     return np.asarray(lengths, dtype=float)
 
 
+def _torque_columns(model: Model) -> NDArray[np.int64]:
+    """The inputs that enter only as torque terms (:func:`model.input_loads`)."""
+    torque = set(model.moment_input.tolist()) | set(model.thickening_inputs.tolist())
+    other = set(angle_inputs(model).tolist()) | set(model.pretension_index.tolist())
+    other |= set(model.force_input.tolist())
+    return np.array(sorted(torque - other), dtype=np.int64)
+
+
+def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatArray, FloatArray]]:
+    """:func:`prepare` for ``u`` and the kernel's input buffer for it
+    (:func:`kernel.input_template`). Inputs that differ from the last ones only in the
+    torque-driven columns (a controller's stream) reuse the last geometry, fastened
+    lengths and buffer: only the torque terms (:func:`model.input_loads`) are new."""
+    u = np.asarray(u, dtype=float)
+    cols = cached(model, b'torque_columns', lambda: _torque_columns(model))
+    key = u.copy()
+    if u.shape == (len(model.input_names),):
+        key[cols] = 0.0
+    kb = key.tobytes()
+    hit: Any = model.cache.get(b'static_inputs')
+    if hit is not None and hit[0] == kb and all(map(math.isfinite, u[cols].tolist())):
+        base: Prepared = hit[1]
+        thickening, tau = input_loads(model, u)
+        prep = Prepared(
+            u,
+            base.bone_R,
+            base.bone_o,
+            base.anchor,
+            base.normal,
+            base.tangent,
+            thickening,
+            base.seg_pretension,
+            tau,
+            base.seg_fastened,
+            base.seg_k,
+            base.force_vec,
+        )
+        return prep, hit[2]
+    prep = prepare(model, u)  # validates u
+    template = input_template(model, prep)
+    model.cache[b'static_inputs'] = (kb, prep, template)  # type: ignore[assignment]
+    return prep, template
+
+
 def solve_steady(
     model: Model,
     u: FloatArray,
@@ -267,21 +315,38 @@ def solve_steady(
     (much slower) pseudo-transient settling and load continuation, for callers that
     have a cheaper way round first.
     """
-    prep = prepare(model, u)
     hist = (
         history
         if history is not None
         else (guess.history if guess is not None else History.zero(model))
     )
-    q0 = guess.q.copy() if guess is not None else model.q_ref.copy()
-    lam0 = guess.lam.copy() if guess is not None else np.zeros(len(model.con_len))
     factor = relax_factor(model, dt)
-    try:
-        return _newton(model, prep, q0, lam0, hist, factor, None, tol, max_iter)
-    except SolverError as first:
-        if not fallbacks:
-            raise
-        reasons = [str(first)]
+    if model.backend is Backend.COMPILED:
+        # the same Newton and outputs in C, from an input buffer kept per non-torque inputs
+        prep, template = _static_inputs(model, u)
+        q0 = guess.q if guess is not None else model.q_ref
+        lam0 = guess.lam if guess is not None else np.zeros(len(model.con_len))
+        args = (hist.slip, hist.relax, factor, tol, max_iter, MAX_STEP_M)
+        try:
+            q, lam, f, it, rmax, out = kernel_static_solve(model, prep, template, q0, lam0, *args)
+            return Equilibrium(
+                q, lam, History(out.slip, out.relax), f, it, rmax, prep.u, None, prep, out
+            )
+        except SolverError as first:
+            if not fallbacks:
+                raise
+            reasons = [str(first)]
+        q0, lam0 = q0.copy(), lam0.copy()
+    else:
+        prep = prepare(model, u)
+        q0 = guess.q.copy() if guess is not None else model.q_ref.copy()
+        lam0 = guess.lam.copy() if guess is not None else np.zeros(len(model.con_len))
+        try:
+            return _newton(model, prep, q0, lam0, hist, factor, None, tol, max_iter)
+        except SolverError as first:
+            if not fallbacks:
+                raise
+            reasons = [str(first)]
     # Newton alone failed: let the damped dynamics settle (pseudo-transient), then load
     # continuation from the unloaded state
     for name, fallback in (

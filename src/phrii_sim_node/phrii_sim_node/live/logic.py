@@ -330,15 +330,18 @@ class LiveEstimator:
                 f'torque input stale ({now - stamp:.3f} s old by the node clock '
                 f'> {cfg.torque_timeout:g} s)'
             )
-        measured = np.isfinite(self._strap_stamp)
-        if not measured.any():
+        # Python floats: a few straps, checked once per input
+        stamps = self._strap_stamp.tolist()
+        if not any(map(math.isfinite, stamps)):
             return 'no strap tension received yet'
-        age = max(now, stamp) - self._strap_stamp
-        stale = measured & (age > cfg.tension_timeout)
-        if stale.any():
-            names = [self.model.strap_names[i] for i in np.flatnonzero(stale)]
+        t = max(now, stamp)
+        stale = [
+            i for i, s in enumerate(stamps) if math.isfinite(s) and t - s > cfg.tension_timeout
+        ]
+        if stale:
+            names = [self.model.strap_names[i] for i in stale]
             return (
-                f'strap tension stale for {names} ({float(age[stale].max()):.3f} s old '
+                f'strap tension stale for {names} ({max(t - stamps[i] for i in stale):.3f} s old '
                 f'> {cfg.tension_timeout:g} s)'
             )
         return ''

@@ -396,9 +396,12 @@ class SimNode(Node):
     def _now(self) -> float | None:
         """The node clock [s]; None under use_sim_time until a /clock message came."""
         clock = self.get_clock()
-        ns = clock.now().nanoseconds
-        sim = isinstance(clock, ROSClock) and clock.ros_time_is_active
-        return None if ns == 0 and sim else ns * 1e-9
+        handle = clock.handle  # the clock's own reading, without building a Time per input
+        with handle:
+            ns = handle.get_now().nanoseconds
+        if ns == 0 and isinstance(clock, ROSClock) and clock.ros_time_is_active:
+            return None
+        return ns * 1e-9
 
     def _warn_throttled(self, text: str) -> None:
         """At most one warning a second. rclpy's own throttle inspects the caller's frame
