@@ -281,6 +281,50 @@ def test_kernel_failure_gives_the_reference_reason() -> None:
     assert 'did not converge in 1 iterations' in str(with_kernel.value)
 
 
+@needs_kernel
+@pytest.mark.parametrize('k', [0, 2, 5])
+def test_static_solves_reuse_the_buffer_only_while_the_torque_alone_moves(k: int) -> None:
+    # a controller's stream (torque moving each input), then a pretension change and an
+    # angle change: each solve equals the kernel's from inputs prepared afresh, exactly,
+    # and the input buffer is kept only while the other inputs stay as they were
+    m = compile_model(_networks()[k])
+    rng = np.random.default_rng(400 + k)
+    u = _random_inputs(m, rng)
+    torque = [i for i, n in enumerate(m.input_names) if 'torque' in n]
+    pre = m.pretension_index
+    angle = [i for i, n in enumerate(m.input_names) if n.startswith('angle:')]
+    stream = []
+    for _ in range(4):
+        u = u.copy()
+        u[torque] += rng.uniform(-0.02, 0.02, len(torque))
+        stream.append((u, True))
+    for cols in (pre, angle):
+        if len(cols):
+            u = u.copy()
+            u[cols] += 0.05
+            stream.append((u, False))
+    eq, template = None, None
+    for u, same in stream:
+        hist = History.zero(m) if eq is None else eq.history
+        got = solve_steady(m, u, guess=eq, history=hist, dt=1e-3)
+        kept = solvers._static_inputs(m, u)[1]
+        if template is not None:
+            assert (kept is template) == same
+        template = kept
+        q0 = m.q_ref if eq is None else eq.q
+        lam0 = np.zeros(len(m.con_len)) if eq is None else eq.lam
+        factor = solvers.relax_factor(m, 1e-3)
+        args = (q0, lam0, hist.slip, hist.relax, factor, None, 1e-10, 60, solvers.MAX_STEP_M)
+        q, lam, f, _, _, fin = kernel.newton_finished(m, prepare(m, u), *args)
+        np.testing.assert_array_equal(got.q, q)
+        np.testing.assert_array_equal(got.lam, lam)
+        np.testing.assert_array_equal(got.forces.fn, f.fn)
+        np.testing.assert_array_equal(got.history.relax, fin.relax)
+        np.testing.assert_array_equal(got.finished.translation, fin.translation)
+        np.testing.assert_array_equal(got.prep.moment_tau, prepare(m, u).moment_tau)
+        eq = got
+
+
 def test_fallbacks_off_raises_at_once() -> None:
     # a Newton that cannot converge in one iteration: with fallbacks the solve still
     # succeeds (pseudo-transient settling), without them it raises Newton's reason
