@@ -16,7 +16,7 @@ echo '== ruff'
 # about a sixth of it while nodes wait on DDS); its output follows pytest's
 MYPY_OUT=$(mktemp)
 MYPY_PID=
-trap '[ -n "$MYPY_PID" ] && kill "$MYPY_PID" 2>/dev/null; rm -f "$MYPY_OUT"' EXIT
+trap 'if [ -n "$MYPY_PID" ]; then kill "$MYPY_PID" 2>/dev/null || true; fi; rm -f "$MYPY_OUT"' EXIT
 nice -n 10 "$BIN/mypy" src/phrii_sim_node/phrii_sim_node src/phrii_indentation/phrii_indentation \
   >"$MYPY_OUT" 2>&1 &
 MYPY_PID=$!
