@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from phrii_sim_node.core.curves import PiecewiseLinear, ramp, ramp_slope, series, series_damping
@@ -55,6 +57,9 @@ def test_series_damping() -> None:
         ((0.0, 0.0), (1.0, 2.0), 'ascend'),
         ((0.0,), (1.0, 2.0), 'differ'),
         ((0.0,), (-1.0,), 'non-negative'),
+        ((0.0, math.nan), (1.0, 2.0), 'ascend'),
+        ((0.0, 0.1), (1.0, math.nan), 'finite'),
+        ((0.0,), (math.inf,), 'finite'),
     ],
 )
 def test_bad_curves(x: tuple[float, ...], k: tuple[float, ...], match: str) -> None:

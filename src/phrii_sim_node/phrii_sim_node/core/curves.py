@@ -86,12 +86,17 @@ class PiecewiseLinear:
         if len(self.x) != len(self.k) or not self.x:
             msg = f'breakpoints and slopes differ in length: {self.x} vs {self.k}'
             raise ConfigError(msg)
-        if any(b <= a for a, b in zip(self.x, self.x[1:], strict=False)):
-            msg = f'breakpoints must ascend: {self.x}'
-            raise ConfigError(msg)
-        if any(not np.isfinite(v) or v < 0.0 for v in self.k):
-            msg = f'slopes must be finite and non-negative: {self.k}'
-            raise ConfigError(msg)
+        # plain comparisons: a model is compiled once per fit evaluation, each with some
+        # 70 curves (NaN fails `0 <= v`)
+        x = self.x
+        for j in range(1, len(x)):
+            if not x[j] > x[j - 1]:
+                msg = f'breakpoints must ascend: {self.x}'
+                raise ConfigError(msg)
+        for v in self.k:
+            if not 0.0 <= v < math.inf:
+                msg = f'slopes must be finite and non-negative: {self.k}'
+                raise ConfigError(msg)
 
     def scaled(self, x_scale: float, y_scale: float) -> PiecewiseLinear:
         """Curve G(x) = y_scale * F(x / x_scale): e.g. strain -> deflection, stress -> force."""

@@ -9,6 +9,7 @@ integrators and every tool built on them (one engine).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -67,12 +68,12 @@ def _stiffened(c: PiecewiseLinear, onset: float, ratio: float) -> PiecewiseLinea
 def _pad(curves: list[PiecewiseLinear]) -> tuple[FloatArray, FloatArray]:
     """Breakpoints and slope increments of several curves, padded to one width."""
     width = max(len(c.x) for c in curves)
-    xs = np.full((len(curves), width), 1e9)
-    dks = np.zeros((len(curves), width))
-    for i, c in enumerate(curves):
-        xs[i, : len(c.x)] = c.x
-        dks[i, : len(c.k)] = np.diff(np.asarray(c.k), prepend=0.0)
-    return xs, dks
+    xs, dks = [], []
+    for c in curves:
+        pad = width - len(c.x)
+        xs.append([*c.x, *([1e9] * pad)])
+        dks.append([b - a for a, b in zip((0.0, *c.k), c.k, strict=False)] + [0.0] * pad)
+    return np.array(xs, dtype=float), np.array(dks, dtype=float)
 
 
 def _rot(dim: int, axis: tuple[float, float, float], angle: float) -> FloatArray:
@@ -97,8 +98,18 @@ def _tangents(n: FloatArray) -> FloatArray:
     return np.array([t1, np.cross(n, t1)])
 
 
-def _triangulate(pos: FloatArray, dim: int, name: str) -> list[tuple[int, int]]:
-    """Distance pairs (local indices) that make a node set rigid, or raise if degenerate."""
+def _triangulate(pos: FloatArray, dim: int, name: str) -> tuple[tuple[int, int], ...]:
+    """Distance pairs (local indices) that make a node set rigid, or raise if degenerate
+    (found once per geometry: a fit compiles the same attachments at every evaluation)."""
+    pos = np.ascontiguousarray(pos, dtype=float)
+    return _triangulated(pos.tobytes(), pos.shape, dim, name)
+
+
+@functools.lru_cache(maxsize=256)
+def _triangulated(
+    raw: bytes, shape: tuple[int, ...], dim: int, name: str
+) -> tuple[tuple[int, int], ...]:
+    pos = np.frombuffer(raw).reshape(shape)
     m = len(pos)
     pairs: list[tuple[int, int]] = []
     need = dim  # each new node is tied to `dim` earlier ones (2 in 2D, 3 in 3D; fewer at start)
@@ -120,7 +131,7 @@ def _triangulate(pos: FloatArray, dim: int, name: str) -> list[tuple[int, int]]:
             f'{" or coplanar" if dim == 3 else ""}): the constraints would be redundant'
         )
         raise ConfigError(msg)
-    return pairs
+    return tuple(pairs)
 
 
 def _general_position(pos: FloatArray, k: int, dim: int) -> list[int]:
