@@ -87,3 +87,12 @@ def test_model_form_error_proposes_the_session_that_names_the_strap(tmp_path: Pa
     true = hidden['effects']['strap_elasticity']['stiffness_n_per_m']
     assert fitted == pytest.approx(true, rel=0.3)
     assert contract_errors(Path(both['_out']) / 'report.json') == ''
+
+
+def test_nothing_to_separate_names_the_measurements_not_given_yet() -> None:
+    none = ex.unexplained(())
+    assert '--anatomy' in none and "'layers'" in none and '--map' in none
+    some = ex.unexplained(('anatomy', 'map'))
+    assert '--anatomy' not in some and '--map' not in some and "'layers'" in some
+    every = ex.unexplained(('anatomy', 'layers', 'map'))
+    assert ': give' not in every and 'an effect the catalogue does not hold' in every

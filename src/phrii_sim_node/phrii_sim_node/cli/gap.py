@@ -139,7 +139,10 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
     if res.ambiguous and res.selected[-1:] != [args.pick]:
         nxt = decide(net, sessions, res)
     elif res.outcome == 'model_form_error' and not res.picked:
-        nxt = next_session(net, sessions, res)
+        measured = [k for k, v in (('anatomy', args.anatomy), ('map', args.map)) if v]
+        if subject is not None and anat.layers:
+            measured.append('layers')
+        nxt = next_session(net, sessions, res, measured)
     if nxt is not None:
         extra['next_experiment'] = nxt.summary
         if nxt.protocol is not None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -353,13 +353,41 @@ def _telling(rows: list[dict[str, Any]], name: str) -> dict[str, Any] | None:
     }
 
 
-def next_session(net: Network, sessions: list[Session], res: Result) -> Proposal:
+#: what a subject's measurements add to the analysis model, by what the user gave
+MEASUREMENTS = {
+    'anatomy': "the subject's measured anatomy (--anatomy: hand scale, plate and strap centres)",
+    'layers': "the thickness of each tissue layer (the anatomy file's 'layers')",
+    'map': 'a dorsum stiffness map (--map)',
+}
+
+
+def unexplained(given: Collection[str]) -> str:
+    """What to do when no catalogued effect lowers the misfit: the measurements of
+    :data:`MEASUREMENTS` not given yet (``given``: their keys)."""
+    head = (
+        'No catalogued effect lowers the tempered misfit at all: there is no explanation for '
+        'a new session to separate from the baseline + discrepancy. The misfit is in the '
+        'model itself (geometry, curves): '
+    )
+    missing = [v for k, v in MEASUREMENTS.items() if k not in given]
+    if missing:
+        return head + 'give ' + ' and '.join(missing) + '.'
+    return head + (
+        "with the subject's anatomy, layers and map given, what is missing is an effect the "
+        'catalogue does not hold, or a tissue curve of another shape.'
+    )
+
+
+def next_session(
+    net: Network, sessions: list[Session], res: Result, given: Collection[str] = ()
+) -> Proposal:
     """After a model-form error: the menu protocol that best separates the leading
     candidates (:func:`leading`) from each other and from the baseline + discrepancy
     (worst pair counts, per second of session; each pair's separation with the calibration
     and the discrepancy profiled out, :func:`separation_beyond`), under each one's fitted
     model and safe under every one of them (:func:`unsafe_under`); repeated until the worst
-    pair reaches :data:`TARGET_CHI2`, within :data:`MAX_SESSION_S`."""
+    pair reaches :data:`TARGET_CHI2`, within :data:`MAX_SESSION_S`. ``given``: the
+    subject's measurements already in the model (:func:`unexplained`)."""
     lead = leading(res)
     names = [c.effect for c in lead]
     safe_deg = math.degrees(SAFE_TURN_RAD)
@@ -367,10 +395,7 @@ def next_session(net: Network, sessions: list[Session], res: Result) -> Proposal
         return Proposal(
             None,
             {
-                'description': 'No catalogued effect lowers the tempered misfit at all: there '
-                'is no explanation for a new session to separate from the baseline + '
-                'discrepancy. The misfit is in the model itself (geometry, curves): give the '
-                "subject's measured anatomy (--anatomy) and dorsum map (--map).",
+                'description': unexplained(given),
                 'explanations': [NULL],
                 'alternatives': [],
                 'not_proposed': [],
