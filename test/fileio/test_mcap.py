@@ -36,7 +36,7 @@ def _rosbags(path: Path) -> tuple[list, dict[str, list[tuple[int, bytes]]]]:
 @pytest.mark.parametrize('bag', BUNDLED)
 def test_the_bundled_bags_read_as_rosbags_reads_them(bag: str) -> None:
     conns, want = _rosbags(REPO / bag)
-    got = bagio._read_mcap(REPO / bag, conns)
+    got = bagio.read_mcap(REPO / bag, conns)
     assert got is not None  # read by the pass, not handed back to rosbags
     assert got == want
 
@@ -61,7 +61,7 @@ def test_log_times_that_go_back_and_repeat_keep_rosbags_order(tmp_path: Path) ->
     conns, want = _rosbags(tmp_path / 'b')
     (file,) = (tmp_path / 'b').glob('*.mcap')
     assert file.stat().st_size > 3 * 2**20  # several chunks of 1 MiB
-    got = bagio._read_mcap(tmp_path / 'b', conns)
+    got = bagio.read_mcap(tmp_path / 'b', conns)
     assert got is not None and got == want
     assert [t for t, _ in want[ses.TORQUE_TOPIC]] != sorted(
         {t for t, _ in want[ses.TORQUE_TOPIC]}
@@ -89,4 +89,4 @@ def test_a_file_the_pass_does_not_read_is_read_by_rosbags(tmp_path: Path) -> Non
     conns, want = _rosbags(tmp_path / 'b')
     got = bagio.read_streams(tmp_path / 'b', {ses.TORQUE_TOPIC: JS})[ses.TORQUE_TOPIC]
     assert got.recv.tolist() == [t * 1e-9 for t, _ in want[ses.TORQUE_TOPIC]]
-    assert bagio._read_mcap(tmp_path / 'b', conns) is None
+    assert bagio.read_mcap(tmp_path / 'b', conns) is None

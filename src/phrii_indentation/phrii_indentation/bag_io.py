@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from phrii_sim_node.io.bags import read_mcap
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
@@ -81,9 +82,14 @@ def read_raw(path: Path, topics: dict[str, str]) -> dict[str, list[bytes | memor
                 raise BagError(msg)
         conns = [c for c in reader.connections if c.topic in topics]
         raw: dict[str, list[bytes | memoryview]] = {t: [] for t in topics}
-        by_id = {c.id: raw[c.topic] for c in conns}
-        for conn, _, data in reader.messages(connections=conns):
-            by_id[conn.id].append(data)
+        once = read_mcap(path, conns) if path.is_dir() else None  # one pass over an MCAP file
+        if once is not None:
+            for topic, items in once.items():
+                raw[topic] = [data for _, data in items]
+        else:
+            by_id = {c.id: raw[c.topic] for c in conns}
+            for conn, _, data in reader.messages(connections=conns):
+                by_id[conn.id].append(data)
     except BagError:
         raise
     except Exception as err:  # a corrupt or truncated file fails while iterating

@@ -137,7 +137,7 @@ def _read_raw(
                     )
                     raise BagError(msg)
             chosen = [conns[t] for t in topics if t in conns]
-            raw = _read_mcap(p, chosen)
+            raw = read_mcap(p, chosen)
             if raw is None:
                 raw = {c.topic: [] for c in chosen}
                 for conn, t_ns, data in reader.messages(connections=chosen):
@@ -150,7 +150,7 @@ def _read_raw(
     return ts, chosen, raw
 
 
-def _read_mcap(p: Path, chosen: list[Any]) -> dict[str, list[tuple[int, bytes]]] | None:
+def read_mcap(p: Path, chosen: list[Any]) -> dict[str, list[tuple[int, bytes]]] | None:
     """The chosen connections' messages of a one-file MCAP bag read in one pass
     (:mod:`.mcap`), when that pass reads the file and finds every message rosbags counts;
     else None (rosbags reads them)."""
