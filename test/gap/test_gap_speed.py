@@ -3,6 +3,7 @@ same bits, or the same solution)."""
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,8 @@ def test_round_in_one_job_per_candidate_is_the_three_steps() -> None:
     candidates of fit_many, refine and score_many, bit for bit, in 1 and 2 processes (one
     fit here earns a refit, run by fit_many in this process: the warm starts it leaves
     behind change no score here)."""
+    if not workflow.may_fork():  # the two-process path always runs in test_gap_unit's
+        pytest.skip(f'{threading.active_count()} threads here (a Dask client leaves one)')
     net = load_network(CONFIG)
     sessions = cli.load_sessions(net, [str(BAG)])
     opts = workflow.Options(jobs=2, max_nfev=2, baseline_nfev=3)

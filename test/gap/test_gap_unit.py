@@ -231,34 +231,67 @@ def test_console_script_help() -> None:
     assert 'run' in out.stdout and 'synth' in out.stdout and 'plan' in out.stdout
 
 
+#: phrii-gap in a fresh process (one thread, whatever ran in this one: a Dask client
+#: leaves a thread behind), with a sleeping thread beside it when argv[1] is 'thread'
+_GAP = """
+import sys, threading, time
+if sys.argv[1] == 'thread':
+    threading.Thread(target=time.sleep, args=(60,), daemon=True).start()
+from phrii_sim_node.cli.gap import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+#: prints the child processes of a pid while it runs (until terminated)
+_PROBE = """
+import signal, sys, time
+from pathlib import Path
+pid, seen = sys.argv[1], set()
+def out(*_):
+    print(' '.join(map(str, seen)), flush=True); sys.exit(0)
+signal.signal(signal.SIGTERM, out)
+while True:
+    for t in Path(f'/proc/{pid}/task').glob('*'):
+        try:
+            seen.update(int(k) for k in (t / 'children').read_text().split())
+        except OSError:
+            pass
+    time.sleep(0.002)
+"""
+
+
+def _gap_watched(argv: list[str], beside: bool) -> set[int]:
+    """phrii-gap ``argv`` in a fresh process (status 0), a thread beside it if ``beside``;
+    the child processes it had meanwhile, polled from /proc by a third process."""
+    gap = subprocess.Popen([sys.executable, '-c', _GAP, 'thread' if beside else '-', *argv])
+    probe = subprocess.Popen(
+        [sys.executable, '-c', _PROBE, str(gap.pid)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert gap.wait(timeout=120) == 0
+    finally:
+        probe.terminate()
+        out, _ = probe.communicate()
+    return {int(p) for p in out.split()}
+
+
 def test_one_process_and_two_give_the_same_report(
     tiny_bag: tuple[Path, Path], tmp_path: Path
 ) -> None:
     """Every parallel job starts from the same warm starts, whichever process runs it, so
     the report does not depend on ``--jobs`` (before, fits differed from about the 9th
-    digit: a serial refinement inherited the candidate fit's equilibria, a process did not)."""
-    reps = []
-    for j in ('1', '2'):
-        out = tmp_path / j
-        assert (
-            cli.main(
-                [
-                    'run',
-                    '--measured',
-                    str(tiny_bag[0]),
-                    '--out',
-                    str(out),
-                    '--jobs',
-                    j,
-                    '--no-sensitivity',
-                ]
-            )
-            == 0
-        )
+    digit: a serial refinement inherited the candidate fit's equilibria, a process did not).
+    Beside another thread (a threaded caller: a Dask worker's) the run forks no worker, as
+    a fork beside threads may hang, and gives the same report."""
+    reps, children = [], []
+    for j, beside in (('1', False), ('2', False), ('2', True)):
+        out = tmp_path / f'{j}{"t" if beside else ""}'
+        argv = ['run', '--measured', str(tiny_bag[0]), '--out', str(out), '--jobs', j]
+        children.append(_gap_watched([*argv, '--no-sensitivity', '--no-plots'], beside))
         rep = json.loads((out / 'report.json').read_text())
         rep.pop('run_time_s')
-        reps.append(json.dumps(rep, sort_keys=True).replace(str(tmp_path / j), 'OUT'))
-    assert reps[0] == reps[1]
+        reps.append(json.dumps(rep, sort_keys=True).replace(str(out), 'OUT'))
+    assert reps[0] == reps[1] == reps[2]
+    assert children[0] == set() and len(children[1]) >= 2 and children[2] == set(), children
 
 
 def test_a_fit_that_never_solves_is_a_failed_fit(

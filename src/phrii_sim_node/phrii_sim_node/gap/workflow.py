@@ -25,6 +25,7 @@ from scipy.special import chdtrc
 
 from ..core.anatomy import Anatomy, personalise, perturbed
 from ..core.network import Network
+from ..io.background import may_fork
 from . import catalogue
 from . import discrepancy as disc
 from .fit import (
@@ -389,11 +390,12 @@ class _Shared:
     def map(
         self, here: Callable[[T], R], there: Callable[[T], R], items: list[T], n_jobs: int
     ) -> list[R]:
-        """``items`` through ``here`` in this process (``n_jobs`` 1, or a single item) or
-        through ``there`` (the module-level twin that reaches the adopted state) in a
-        forked pool; the runners' warm starts restored after either."""
+        """``items`` through ``here`` in this process (``n_jobs`` 1, a single item, or a
+        process that may not fork: :func:`may_fork`) or through ``there`` (the
+        module-level twin that reaches the adopted state) in a forked pool; the runners'
+        warm starts restored after either. Both give the same results to the last bit."""
         try:
-            if n_jobs <= 1 or len(items) <= 1:
+            if n_jobs <= 1 or len(items) <= 1 or not may_fork():
                 return [here(a) for a in items]
             with self.pool(n_jobs) as pool:
                 return list(pool.map(there, items))

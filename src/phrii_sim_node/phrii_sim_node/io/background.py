@@ -22,6 +22,14 @@ from types import TracebackType
 from typing import Any
 
 
+def may_fork() -> bool:
+    """Whether this process may fork a worker. A daemonic process (a Dask worker's under
+    its nanny, a pool's) may not have children, and a fork beside other threads (a Dask
+    worker's, a test runner's) copies the locks they hold: the child can hang on one
+    before its first bytecode."""
+    return not mp.current_process().daemon and threading.active_count() == 1
+
+
 class BackgroundError(RuntimeError):
     """The call failed in the background process (its traceback is the message)."""
 
@@ -51,11 +59,7 @@ class Background:
         self._submitted = False
         self._call: tuple[Callable[..., Any], tuple[Any, ...]] | None = None
         self._proc: Any = None
-        if mp.current_process().daemon or threading.active_count() > 1:
-            # a daemonic process (a Dask worker's under its nanny, a pool's) may not have
-            # children, and a fork beside other threads (a Dask worker's, a test runner's)
-            # copies the locks they hold: the child can hang on one before its first
-            # bytecode. The call then runs here, when its result is asked for
+        if not may_fork():  # the call then runs here, when its result is asked for
             return
         ctx = mp.get_context('fork')
         self._conn, child = ctx.Pipe()
