@@ -51,6 +51,7 @@ ANATOMY_SD: tuple[float, float] | None = None  # --anatomy-sd
 PARAM: list[str] = []  # --hide: the hidden effect's parameter (default: drawn by synth)
 DECIDE = 0  # --decide: sessions written and analysed after an undecided outcome
 FAT_SD: float | None = None  # --fat-sd
+LAYERS_SD: float | None = None  # --layers-sd
 SENSITIVITY = False  # --sensitivity: the runs recheck their names (the default run)
 #: the outcomes after which the report proposes a next session (--decide runs it)
 UNDECIDED = ('ambiguous', 'model_form_error')
@@ -143,7 +144,7 @@ def one(tmp: Path, engine: str, effect: str, seed: int, protocol: str) -> dict[s
     opts = [*([] if SENSITIVITY else ['--no-sensitivity']), '--jobs', str(JOBS), *MODEL]
     if ANATOMY_SD is not None:  # what the experimenter measured on this hand
         anat = tmp / f'{name}_ANATOMY.yaml'
-        anat.write_text(anatomy_of(hidden, *ANATOMY_SD, FAT_SD))
+        anat.write_text(anatomy_of(hidden, *ANATOMY_SD, FAT_SD, LAYERS_SD))
         opts += ['--anatomy', str(anat)]
     run = [*GAP, 'run', '--measured', str(bag), '--out', str(out), *opts]
     proc = subprocess.run(run, capture_output=True, text=True, check=False)
@@ -297,11 +298,16 @@ def deciding(
 
 
 def anatomy_of(
-    truth_text: str, sd_centre_m: float, sd_scale: float, sd_fat: float | None = None
+    truth_text: str,
+    sd_centre_m: float,
+    sd_scale: float,
+    sd_fat: float | None = None,
+    sd_layers: float | None = None,
 ) -> str:
     """The measured anatomy of a session's truth (the subject's network, its hand scale
     and centres with seeded measurement error, and with ``sd_fat`` its dorsal fat layer's
-    thickness: what ``synth --anatomy [--fat-sd]`` writes)."""
+    thickness, with ``sd_layers`` every tissue layer's: what ``synth --anatomy [--fat-sd |
+    --layers-sd]`` writes)."""
     from phrii_sim_node.core.network import parse_network
     from phrii_sim_node.gap.synth import subject_anatomy
     from phrii_sim_node.gap.truth.subject import subject_doc
@@ -313,7 +319,7 @@ def anatomy_of(
     doc = load_yaml((made_from if made_from.is_file() else default_model_config()).read_text())
     subj = t.get('subject')
     net = parse_network(subject_doc(doc, subj) if subj else doc)
-    anat = subject_anatomy(net, subj, int(t['seed']), sd_centre_m, sd_scale, sd_fat)
+    anat = subject_anatomy(net, subj, int(t['seed']), sd_centre_m, sd_scale, sd_fat, sd_layers)
     return dump_yaml(anat.as_dict())
 
 
@@ -482,6 +488,11 @@ def main() -> int:
         type=float,
         help='with --anatomy-sd: the dorsal fat layer measured too, with this relative sd',
     )
+    ap.add_argument(
+        '--layers-sd',
+        type=float,
+        help='with --anatomy-sd: every tissue layer measured too, with this relative sd',
+    )
     ap.add_argument('--engine', choices=('core', 'winkler'), help='one kind of truth only')
     ap.add_argument(
         '--hide',
@@ -505,7 +516,7 @@ def main() -> int:
         'analyse the sessions together, up to K times',
     )
     args = ap.parse_args()
-    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE, SENSITIVITY, FAT_SD
+    global KEEP, JOBS, MODEL, PARAM, ANATOMY_SD, DECIDE, DETECTABLE, SENSITIVITY, FAT_SD, LAYERS_SD
     DETECTABLE = detectable_ranges(Path(args.detectable)) if args.detectable else None
     if args.rescore:
         return rescore(args.rescore)
@@ -514,6 +525,7 @@ def main() -> int:
     DECIDE = args.decide
     SENSITIVITY = args.sensitivity
     FAT_SD = args.fat_sd
+    LAYERS_SD = args.layers_sd
     ANATOMY_SD = tuple(args.anatomy_sd) if args.anatomy_sd else None
     KEEP = Path(args.keep) if args.keep else None
     JOBS = args.jobs

@@ -284,3 +284,21 @@ def test_uncertain_when_a_draw_would_move_something() -> None:
     for anat, uncertain in cases:
         assert anat.uncertain is uncertain, anat
         assert (perturbed(anat, rng) != anat) is uncertain, anat
+
+
+def test_every_tissue_layer_measured_is_the_subjects_draw_plus_its_error() -> None:
+    from phrii_sim_node.gap.synth import TISSUE, subject_anatomy
+
+    doc = load_yaml(CONFIG.read_text())
+    subj = draw_subject(np.random.default_rng(4))
+    truth = parse_network(subject_doc(doc, subj))
+    exact = subject_anatomy(truth, subj, 4, 0.0, 0.0, sd_layers=0.0)
+    assert exact.layers == {m: subj[k] for m, k in TISSUE.items()}
+    noisy = subject_anatomy(truth, subj, 4, 0.0005, 0.01, sd_layers=0.1)
+    assert noisy.sd_layer == 0.1 and set(noisy.layers) == set(TISSUE)
+    fat = subject_anatomy(truth, subj, 4, 0.0005, 0.01, sd_fat=0.1)
+    assert set(fat.layers) == {'subcutaneous_compression'}
+    # the layers' error is a stream of its own: the centres and scale are drawn the same
+    assert (noisy.hand_scale, noisy.centres_m) == (fat.hand_scale, fat.centres_m)
+    with pytest.raises(ConfigError, match='not both'):
+        subject_anatomy(truth, subj, 4, 0.0005, 0.01, sd_fat=0.1, sd_layers=0.1)

@@ -244,7 +244,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
     if args.anatomy:
         check_writable_dir(Path(args.anatomy).parent)
         sd_centre, sd_scale = args.anatomy_sd
-        anat = subject_anatomy(net, subj, args.seed, sd_centre, sd_scale, args.fat_sd).as_dict()
+        anat = subject_anatomy(
+            net, subj, args.seed, sd_centre, sd_scale, args.fat_sd, args.layers_sd
+        ).as_dict()
     protocol = protocol_named(args.protocol)
     opts = SynthOptions(
         torque_rate_hz=args.torque_rate,
@@ -417,6 +419,13 @@ def parser() -> argparse.ArgumentParser:
         metavar='REL',
         help="with --anatomy: the dorsal fat layer's thickness measured too (as by "
         'ultrasound), with this relative error (sd), e.g. 0.1',
+    )
+    s.add_argument(
+        '--layers-sd',
+        type=float,
+        metavar='REL',
+        help='with --anatomy: every tissue layer (skin, dorsal fat, palmar pad) measured '
+        'too, with this relative error (sd)',
     )
     s.add_argument(
         '--noise-rotation', type=float, default=SynthOptions.rotation_noise_rad, help='[rad]'

@@ -222,6 +222,12 @@ def measured_anatomy(
 
 #: the material of the dorsal fat layer, whose thickness ``synth --fat-sd`` measures
 FAT = 'subcutaneous_compression'
+#: the tissue layers ``synth --layers-sd`` measures, by the subject's draw of each
+TISSUE = {
+    'skin_compression': 'skin_thickness',
+    FAT: 'subcutaneous_thickness',
+    'palmar_pad_compression': 'palmar_thickness',
+}
 
 
 def subject_anatomy(
@@ -231,14 +237,19 @@ def subject_anatomy(
     sd_centre_m: float,
     sd_scale: float,
     sd_fat: float | None = None,
+    sd_layers: float | None = None,
 ) -> Anatomy:
     """:func:`measured_anatomy` of a synthetic subject (``subj``: its draw; None: the
-    shipped hand) at its hand scale; with ``sd_fat``, its dorsal fat layer measured too."""
+    shipped hand) at its hand scale; with ``sd_fat``, its dorsal fat layer measured too;
+    with ``sd_layers``, every tissue layer (:data:`TISSUE`; as by ultrasound)."""
+    if sd_fat is not None and sd_layers is not None:
+        msg = 'the fat layer (--fat-sd) or every tissue layer (--layers-sd), not both'
+        raise ConfigError(msg)
     scale = float(subj['hand_size']) if subj else 1.0
-    fat = None
-    if sd_fat is not None:  # as by ultrasound
-        fat = {FAT: float(subj['subcutaneous_thickness']) if subj else 1.0}
-    return measured_anatomy(truth, scale, seed, sd_centre_m, sd_scale, fat, sd_fat or 0.0)
+    which = [FAT] if sd_fat is not None else list(TISSUE) if sd_layers is not None else []
+    layers = {m: float(subj[TISSUE[m]]) if subj else 1.0 for m in which} or None
+    sd = sd_fat if sd_fat is not None else sd_layers
+    return measured_anatomy(truth, scale, seed, sd_centre_m, sd_scale, layers, sd or 0.0)
 
 
 def truth_of(net: Network, path: Path) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
