@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -371,3 +372,66 @@ def test_compiled_refresh_and_check_equal_the_numpy_definition(
     strided = compiled.update(eq, replace(e, pressure=np.repeat(e.pressure, 2)[::2]), 1e-3)
     np.testing.assert_array_equal(strided.site_first_order, a.site_first_order)
     assert strided.peak_pressure_std == a.peak_pressure_std
+
+
+@pytest.fixture(scope='module')
+def noisy(net: Network) -> tuple[Model, un.Sources]:
+    """The shipped priors and noise on every input: six sources."""
+    model = compile_model(net, un.nominal_overrides(net))
+    settings = un.Settings(torque_std_nm=0.02, tension_std_n=0.3)
+    return model, un.build_sources(model, settings)
+
+
+@pytest.mark.parametrize('torque', [-1.0, 0.8])
+def test_a_deferred_check_runs_one_source_at_a_time(
+    noisy: tuple[Model, un.Sources], torque: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Deferred, a refresh's three-point check runs in parts (``check_step``): each part is
+    one source's two solves. Every estimate until the last part says ``check_pending``,
+    also those solved between the parts, and the verdict then is the one the check run
+    whole gives at the refresh's operating point. A refresh during the parts drops them."""
+    model, srcs = noisy
+    n_src = len(srcs.sources)
+    assert n_src >= 3 and any(s.input for s in srcs.sources)
+    u = model.inputs({**PRE, 'mcp_torque': torque})
+    eq = solve_steady(model, u, history=History.zero(model))
+    est = estimate(model, eq)
+    whole = un.Propagator(model, srcs).update(eq, est)
+    assert whole.checked and whole.departures  # a verdict that names sources
+    solves: list[float] = []
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        solves.append(0.0)
+        return solve_steady(*args, **kwargs)
+
+    monkeypatch.setattr(un, 'solve_steady', counted)
+    prop = un.Propagator(model, srcs, defer_check=True)
+    first = prop.update(eq, est)
+    sens = prop.sensitivity
+    assert first.untrusted_because[0] == 'check_pending' and prop.check_pending
+    assert not solves  # nothing of the check ran with the estimate
+    # the live inputs between the parts: the next torque, solved from the refresh's point
+    u2 = model.inputs({**PRE, 'mcp_torque': torque + 1e-5})
+    eq2 = solve_steady(model, u2, guess=eq, history=eq.history)
+    est2 = estimate(model, eq2)
+    for k in range(n_src):
+        assert prop.check_step()
+        assert len(solves) == 2 * (k + 1)
+        between = prop.update(eq2, est2)
+        assert prop.sensitivity is sens  # no refresh: the same check goes on
+        if k < n_src - 1:
+            assert between.untrusted_because[0] == 'check_pending' and not between.trusted
+            assert not between.departures
+    assert not prop.check_pending and not prop.check_step()
+    done = prop.update(eq, est)
+    assert done.departures == whole.departures
+    assert done.untrusted_because == whole.untrusted_because
+    # a refresh between parts drops them: the check that follows is the new point's
+    prop.update(eq, est)
+    far = solve_steady(model, model.inputs({**PRE, 'mcp_torque': 0.0}), guess=eq)
+    prop.check_step()
+    assert prop.update(far, estimate(model, far)).untrusted_because[0] == 'check_pending'
+    assert prop.sensitivity is not sens and prop.check_pending
+    assert prop.finish_check()
+    ref = un.Propagator(model, srcs).update(far, estimate(model, far))
+    assert prop.update(far, estimate(model, far)).untrusted_because == ref.untrusted_because

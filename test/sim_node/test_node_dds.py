@@ -339,7 +339,9 @@ def test_bad_inputs_are_named_and_the_node_keeps_answering(ros_env: dict[str, st
         assert live.press[-1].peak_pressure != press.peak_pressure
         # why a band is not trusted (docs/live.md), the same in both messages: at the
         # operating point of 9.8 again its three-point check has run, and with the shipped
-        # priors it names a skewed prior
+        # priors it names a skewed prior (the check runs in parts while no input waits:
+        # the node is given the moment it takes)
+        live.spin_until(lambda: False, 0.3)
         third = live.torque(9.9, 0.2)
         assert live.spin_until(lambda: live.press[-1].header.stamp.nanosec == 900_000_000, 10)
         p3 = live.press[-1]

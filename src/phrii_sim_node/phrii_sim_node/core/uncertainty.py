@@ -386,6 +386,23 @@ class Sensitivity:
 # ------------------------------------------------------------------ propagation
 
 
+@dataclass
+class _Check:
+    """A nonlinearity check under way (:meth:`Propagator.check_step`): the operating point
+    and its published outputs, first order's rows and floors (:meth:`Propagator.responses`),
+    and the responses of the sources done so far (``failed`` has one entry per source
+    done, in source order)."""
+
+    eq: Equilibrium
+    dt: float | None
+    y0: FloatArray  # (n_pub,) the published outputs at eq
+    g: FloatArray  # (n_pub, n_src) first order, per sigma
+    floor: FloatArray  # (n_pub,)
+    a: FloatArray  # (n_pub, n_src)
+    b: FloatArray  # (n_pub, n_src)
+    failed: list[bool] = field(default_factory=list)
+
+
 def _same_compiled(a: Model, b: Model) -> bool:
     fields = ('nx', 'ndk', 'tx', 'tdk', 'tk0', 'seg_k', 'bush_k', 'mu', 'km', 'q_ref')
     return all(
@@ -476,7 +493,7 @@ class Propagator:
                 self._check_models.append((lo, hi))
         self._departures: tuple[str, ...] = ()
         self._checked = True
-        self._pending: tuple[Equilibrium, Estimate, float | None] | None = None
+        self._pending: _Check | None = None  # a deferred check under way
         self._sigma = np.array([s.sigma for s in sources.sources])
         # a refresh in one call into the compiled kernel (2D) where every source's model
         # has the nominal one's layout; else the numpy path (any backend)
@@ -628,25 +645,50 @@ class Propagator:
     # -- the nonlinearity check
 
     def _start_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
-        """At a refresh: the nonlinearity check now, or (``defer_check``) at the next
-        :meth:`finish_check`; until then the estimates are not trusted."""
+        """At a refresh: the nonlinearity check now, or (``defer_check``) in parts, one
+        source at a time (:meth:`check_step`); until its last part the estimates are not
+        trusted (``check_pending``). A refresh drops a check still under way: its
+        sensitivities are no longer in use."""
         if not self.check:
             return
         if self.defer_check:
-            self._pending, self._departures, self._checked = (eq, est, dt), (), False
+            self._pending, self._departures, self._checked = self._new_check(eq, est, dt), (), False
         else:
             self._run_check(eq, est, dt)
 
-    def finish_check(self) -> bool:
-        """Run a deferred nonlinearity check (the live node: after publishing the
-        estimate that refreshed); True when one ran. The next :meth:`update` reports it."""
-        if self._pending is None:
+    @property
+    def check_pending(self) -> bool:
+        """A deferred nonlinearity check has parts left to run (:meth:`check_step`)."""
+        return self._pending is not None
+
+    def check_step(self) -> bool:
+        """Run the next part of a deferred nonlinearity check: one source's two solves,
+        and after the last source the verdict (the live node: while no input waits); True
+        when a part ran. The verdict is the one :meth:`departures` gives at the same
+        operating point, and only the update after the last part reports it; a part that
+        raises drops the check (the estimates stay ``check_pending`` until the next
+        refresh)."""
+        c = self._pending
+        if c is None:
             return False
-        eq, est, dt = self._pending
         self._pending = None
-        self._run_check(eq, est, dt)
+        n_src = len(self.sources.sources)
+        if len(c.failed) < n_src:
+            self._respond(c, len(c.failed))
+        if len(c.failed) < n_src:
+            self._pending = c
+            return True
+        self._departures, self._checked = self._verdict(c.g, c.a, c.b, c.floor, c.failed), True
         self._last = None
         return True
+
+    def finish_check(self) -> bool:
+        """Run what is left of a deferred nonlinearity check (:meth:`check_step` until
+        done); True when a part ran. The next :meth:`update` reports it."""
+        ran = False
+        while self.check_step():
+            ran = True
+        return ran
 
     def _run_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
         self._departures, self._checked = self.departures(eq, est, dt), True
@@ -676,7 +718,12 @@ class Propagator:
         beyond ``SPREAD_FACTOR`` of first order's, is beyond first order; the sources
         that make most of its departure are named, ``skewed`` or ``spread`` as that
         output departs. A perturbed solve that fails names its source ``solve_failed``."""
-        g, a, b, floor, failed = self.responses(eq, est, dt)
+        return self._verdict(*self.responses(eq, est, dt))
+
+    def _verdict(
+        self, g: FloatArray, a: FloatArray, b: FloatArray, floor: FloatArray, failed: list[bool]
+    ) -> tuple[str, ...]:
+        """:meth:`departures` from the responses (:meth:`responses`)."""
         # y = y0 + sum_j (a_j z_j + b_j z_j^2), z_j ~ N(0, 1) independent: variance
         # sum (a^2 + 2 b^2), third central moment sum (6 a^2 b + 8 b^3)
         var = np.maximum((a**2 + 2.0 * b**2).sum(axis=1), floor**2)
@@ -713,36 +760,41 @@ class Propagator:
         ``-+CHECK_SIGMAS`` sd; per output the smallest std that matters (a fixed output,
         such as a lifted site's force, is compared with it), and per source whether a
         perturbed solve failed (:meth:`nonlinear_sources`)."""
+        c = self._new_check(eq, est, dt)
+        for j in range(len(self.sources.sources)):
+            self._respond(c, j)
+        return c.g, c.a, c.b, c.floor, c.failed
+
+    def _new_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> _Check:
+        """A check of the sensitivities in use at ``eq``, no source done yet."""
         sens = self._sens
         assert sens is not None
-        model = self.model
         n_pub = 2 * 3 * sens.n_att + sens.n_sites
         g = sens.G[:n_pub]
         # [m or rad], [N]
         floor = np.concatenate([np.full(6 * sens.n_att, 1e-7), np.full(sens.n_sites, 1e-4)])
-        y0 = _published(est)
-        a = np.zeros_like(g)
-        b = np.zeros_like(g)
-        failed = []
-        h = CHECK_SIGMAS
-        for j, src in enumerate(self.sources.sources):
-            ys = []
-            for k, sign in enumerate((-1.0, 1.0)):
-                pair = self._check_models[j]
-                m, u = (model, eq.u.copy()) if pair is None else (pair[k], eq.u)
-                if pair is None:
-                    assert src.input is not None
-                    u[model.input_index(src.input)] += sign * h * src.sigma
-                try:
-                    e = solve_steady(m, u, guess=eq, history=eq.history, dt=dt, fallbacks=False)
-                except (SolverError, InputError):
-                    break
-                ys.append(_published(estimate(m, e)))
-            failed.append(len(ys) < 2)
-            if len(ys) == 2:
-                a[:, j] = (ys[1] - ys[0]) / (2.0 * h)
-                b[:, j] = (ys[1] + ys[0] - 2.0 * y0) / (2.0 * h * h)
-        return g, a, b, floor, failed
+        return _Check(eq, dt, _published(est), g, floor, np.zeros_like(g), np.zeros_like(g))
+
+    def _respond(self, c: _Check, j: int) -> None:
+        """Source ``j``'s two solves at ``-+CHECK_SIGMAS`` sd: its columns of ``c.a`` and
+        ``c.b``, or that it failed (``c.failed`` grows by one)."""
+        model, eq, src, h = self.model, c.eq, self.sources.sources[j], CHECK_SIGMAS
+        pair = self._check_models[j]
+        ys = []
+        for k, sign in enumerate((-1.0, 1.0)):
+            m, u = (model, eq.u.copy()) if pair is None else (pair[k], eq.u)
+            if pair is None:
+                assert src.input is not None
+                u[model.input_index(src.input)] += sign * h * src.sigma
+            try:
+                e = solve_steady(m, u, guess=eq, history=eq.history, dt=c.dt, fallbacks=False)
+            except (SolverError, InputError):
+                break
+            ys.append(_published(estimate(m, e)))
+        c.failed.append(len(ys) < 2)
+        if len(ys) == 2:
+            c.a[:, j] = (ys[1] - ys[0]) / (2.0 * h)
+            c.b[:, j] = (ys[1] + ys[0] - 2.0 * c.y0) / (2.0 * h * h)
 
     def _box(
         self, delta: list[float], ut: list[list[float]], fn: list[float], flags: tuple[int, ...]

@@ -16,10 +16,11 @@ bytes of a template filled in place); ``phrii/pressure_map`` and
 ``/diagnostics`` a summary every ``diagnostics_period`` and a problem status per bad
 input, the same problem at most every ``PROBLEM_PERIOD``. An estimate that refreshed
 the uncertainty's sensitivities is published with ``uncertainty_trusted`` false
-(``untrusted_because``: ``check_pending``): the nonlinearity check of those
-sensitivities runs after it is published. ``untrusted_because`` is the last field of both
-estimate messages, so an untrusted estimate is its template's bytes with that field's
-strings appended (:meth:`Template.data_with`).
+(``untrusted_because``: ``check_pending``), and so is each estimate after it until the
+nonlinearity check of those sensitivities has run: in parts, one source's two solves at a
+time, whenever no torque input is waiting (:meth:`SimNode._idle`). ``untrusted_because``
+is the last field of both estimate messages, so an untrusted estimate is its template's
+bytes with that field's strings appended (:meth:`Template.data_with`).
 """
 
 from __future__ import annotations
@@ -372,8 +373,9 @@ class SimNode(Node):
             tension_std_n=float(p['tension_std']) if inputs else 0.0,
         )
         sources = build_sources(self.model, settings)
-        # the nonlinearity check (two solves per source) runs after the estimate that
-        # refreshed the sensitivities is published; that estimate is not trusted
+        # the nonlinearity check (two solves per source) runs in parts between inputs
+        # (_idle), after the estimate that refreshed the sensitivities is published; the
+        # estimates until it is done are not trusted
         return Propagator(self.model, sources, defer_check=True) if sources.sources else None
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -421,23 +423,28 @@ class SimNode(Node):
     # ------------------------------------------------------------ inputs
 
     @staticmethod
-    def _take_waiting(sub: Any, raw: bool = False) -> list[Any]:
-        """Messages already received by ``sub`` and not yet taken, oldest first; ``raw``:
-        as serialised bytes (cheap to take: only the one kept is deserialised)."""
+    def _take_one(sub: Any, raw: bool = False) -> Any:
+        """The oldest message received by ``sub`` and not yet taken (None: none);
+        ``raw``: as serialised bytes (cheap to take: only the one kept is deserialised)."""
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, raw)
+        return None if got is None else got[0]
+
+    @classmethod
+    def _take_waiting(cls, sub: Any, raw: bool = False) -> list[Any]:
+        """Messages already received by ``sub`` and not yet taken, oldest first."""
         out: list[Any] = []
-        while True:
-            with sub.handle:
-                got = sub.handle.take_message(sub.msg_type, raw)
-            if got is None:
-                return out
-            out.append(got[0])
+        while (got := cls._take_one(sub, raw)) is not None:
+            out.append(got)
+        return out
 
     def _on_torque(self, data: bytes) -> None:
         # At most one input waits while one is solved: with one newer input waiting (a
         # controller's jitter), this one is solved and then that one; with more, the
         # node is behind, so it goes straight to the newest and counts the rest.
         # Torques are taken serialised: the ones skipped cost no conversion, and one laid
-        # out as the last good one is read at its offsets (_solve_and_publish).
+        # out as the last good one is read at its offsets (_solve_and_publish). Once none
+        # waits, the uncertainty check runs in parts until one comes (_idle).
         pending: bytes | None = data
         while pending is not None:
             for t_msg in self._take_waiting(self._tension_sub):
@@ -448,7 +455,23 @@ class SimNode(Node):
                 pending = newer.pop()
                 newer = []
             self._solve_and_publish(pending)
-            pending = newer[0] if newer else None
+            pending = newer[0] if newer else self._idle()
+
+    def _idle(self) -> bytes | None:
+        """While no torque input waits: the parts of a deferred uncertainty check, one
+        source's two solves at a time (``Propagator.check_step``), so that an input that
+        comes meanwhile waits for one part at most. Returns that input (None: the check
+        is done, or there is none)."""
+        prop = self.propagator
+        while prop is not None and prop.check_pending:
+            waiting: bytes | None = self._take_one(self._torque_sub, raw=True)
+            if waiting is not None:
+                return waiting
+            try:
+                prop.check_step()
+            except (InputError, SolverError, ConfigError) as err:
+                self._warn_throttled(f'uncertainty check failed: {err}')
+        return None
 
     def _solve_and_publish(self, data: bytes) -> None:
         fast = self._torque_layout
@@ -628,11 +651,6 @@ class SimNode(Node):
             self._last_pose = t
             self._publish_pose(e, stamp)
         self._publish_markers(stamp, e, unc)
-        if self.propagator is not None:
-            try:
-                self.propagator.finish_check()
-            except (InputError, SolverError, ConfigError) as err:
-                self._warn_throttled(f'uncertainty check failed: {err}')
 
     def _publish_pressure(self, e: Any, unc: Uncertainty | None, stamp: Any) -> None:
         out = self._press_out if unc is None or self._press_out_std is None else self._press_out_std
