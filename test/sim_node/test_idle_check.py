@@ -8,9 +8,11 @@ from typing import Any
 import pytest
 from phrii_sim_node.core import uncertainty as un
 from phrii_sim_node.core.outputs import estimate
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 
 from phrii_msgs.msg import RelativeDisplacement
+
+from .test_templates import joint_state
 
 
 def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
@@ -24,9 +26,6 @@ def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
     load names what the check run whole names there."""
     import rclpy
     from phrii_sim_node.live.sim_node import SimNode
-    from sensor_msgs.msg import JointState
-
-    from phrii_msgs.msg import StrapTension
 
     rclpy.init(args=[])
     node = None
@@ -36,15 +35,6 @@ def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
         assert prop is not None and len(prop.sources.sources) >= 2
         sent: list[bytes] = []
         node.pub_disp.publish = sent.append  # type: ignore[method-assign]
-
-        def joint_state(torque: float) -> bytes:
-            stamp = node.get_clock().now().to_msg()  # the node clock: fresh inputs
-            tension = StrapTension(name=['proximal_strap', 'distal_strap'], tension=[5.0, 5.0])
-            tension.header.stamp = stamp
-            node._on_tension(tension)
-            js = JointState(name=['index_mcp'], effort=[torque])
-            js.header.stamp = stamp
-            return bytes(serialize_message(js))
 
         def last() -> RelativeDisplacement:
             out = deserialize_message(sent[-1], RelativeDisplacement)
@@ -59,14 +49,14 @@ def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
             return step()
 
         monkeypatch.setattr(prop, 'check_step', counted)
-        node._solve_and_publish(joint_state(-0.5))  # the first input refreshes
+        node._solve_and_publish(joint_state(node, -0.5))  # the first input refreshes
         assert last().untrusted_because[0] == 'check_pending' and prop.check_pending
         eq = node.live.est.last
         assert eq is not None
         whole = un.Propagator(node.model, prop.sources).update(eq, estimate(node.model, eq))
         assert whole.departures  # the shipped priors at -0.5 N m: a skewed one
         # a torque input comes while the first part runs: _idle hands it over before the next
-        arriving = [joint_state(-0.5)]
+        arriving = [joint_state(node, -0.5)]
         take = node._take_one
 
         def take_one(sub: Any, raw: bool = False) -> Any:
@@ -81,7 +71,7 @@ def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
         node._on_torque(waiting)  # nothing waits after it: the parts left run
         assert last().untrusted_because[0] == 'check_pending'
         assert len(parts) == len(prop.sources.sources) and not prop.check_pending
-        node._on_torque(joint_state(-0.5))
+        node._on_torque(joint_state(node, -0.5))
         done = last()
         assert list(done.untrusted_because) == list(whole.untrusted_because)
         assert not done.uncertainty_trusted

@@ -108,6 +108,22 @@ def test_only_a_string_sequence_ending_the_message_is_appended() -> None:
         t.data_with('input_torque', ('x',))
 
 
+def joint_state(node: Any, torque: float) -> bytes:
+    """A fresh torque input for the node in this process, serialised (its strap tensions
+    given just before)."""
+    from sensor_msgs.msg import JointState
+
+    from phrii_msgs.msg import StrapTension
+
+    stamp = node.get_clock().now().to_msg()  # the node clock: fresh inputs
+    tension = StrapTension(name=['proximal_strap', 'distal_strap'], tension=[5.0, 5.0])
+    tension.header.stamp = stamp
+    node._on_tension(tension)
+    js = JointState(name=['index_mcp'], effort=[torque])
+    js.header.stamp = stamp
+    return bytes(serialize_message(js))
+
+
 @pytest.mark.parametrize('uncertainty', ['priors', ''])
 def test_a_valid_estimate_without_standard_deviations_says_why(uncertainty: str) -> None:
     """The node in this process, its displacement publisher read where it is called.
@@ -117,9 +133,6 @@ def test_a_valid_estimate_without_standard_deviations_says_why(uncertainty: str)
     import rclpy
     from phrii_sim_node.core.errors import SolverError
     from phrii_sim_node.live.sim_node import SimNode
-    from sensor_msgs.msg import JointState
-
-    from phrii_msgs.msg import StrapTension
 
     rclpy.init(args=['--ros-args', '-p', f'uncertainty:={uncertainty!r}'])
     node = None
@@ -129,13 +142,7 @@ def test_a_valid_estimate_without_standard_deviations_says_why(uncertainty: str)
         node.pub_disp.publish = sent.append  # type: ignore[method-assign]
 
         def estimate_now(torque: float) -> RelativeDisplacement:
-            stamp = node.get_clock().now().to_msg()  # the node clock: fresh inputs
-            tension = StrapTension(name=['proximal_strap', 'distal_strap'], tension=[5.0, 5.0])
-            tension.header.stamp = stamp
-            node._on_tension(tension)
-            js = JointState(name=['index_mcp'], effort=[torque])
-            js.header.stamp = stamp
-            node._solve_and_publish(serialize_message(js))
+            node._solve_and_publish(joint_state(node, torque))
             assert isinstance(sent[-1], bytes), sent[-1]  # a valid estimate: the template's
             out = deserialize_message(sent[-1], RelativeDisplacement)
             assert out.valid, out.reason
