@@ -693,6 +693,9 @@ def input_loads(model: Model, u: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The torque-driven terms of :class:`Prepared` for inputs ``u`` (n_inputs,) or rows of
     them (n, n_inputs): co-contraction thickening (..., U) [m] and signed moments
     (..., entries) [N m]."""
+    if u.ndim == 1:  # one input (per live input): the same sums, without the ellipsis
+        torque = np.abs(u[model.thickening_inputs]).sum()
+        return model.thicken_gain * torque, model.moment_sign * u[model.moment_input]
     torque = np.abs(u[..., model.thickening_inputs]).sum(axis=-1)
     return model.thicken_gain * torque[..., None], model.moment_sign * u[..., model.moment_input]
 

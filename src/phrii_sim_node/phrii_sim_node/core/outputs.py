@@ -38,7 +38,10 @@ def _pad3(a: FloatArray) -> FloatArray:
     if a.shape[-1] == 3:
         return a
     out = np.zeros((*a.shape[:-1], 3))
-    out[..., : a.shape[-1]] = a
+    if a.ndim == 2:  # (n, d): per estimate, where the ellipsis costs as much as the copy
+        out[:, : a.shape[1]] = a
+    else:
+        out[..., : a.shape[-1]] = a
     return out
 
 
@@ -70,9 +73,10 @@ def estimate(model: Model, eq: Equilibrium) -> Estimate:
     fin = eq.finished
     if fin is not None:  # the compiled kernel computed these with the solve (kernel.finish)
         if model.dim == 2:
-            trans = np.zeros((len(fin.rotation), 3))
+            n_att = len(fin.rotation)
+            trans = np.zeros((n_att, 3))
             trans[:, :2] = fin.translation
-            rot = np.zeros_like(trans)
+            rot = np.zeros((n_att, 3))
             rot[:, 2] = fin.rotation
         else:
             trans, rot = fin.translation.copy(), fin.rotation.copy()
