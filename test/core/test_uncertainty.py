@@ -435,3 +435,14 @@ def test_a_deferred_check_runs_one_source_at_a_time(
     assert prop.finish_check()
     ref = un.Propagator(model, srcs).update(far, estimate(model, far))
     assert prop.update(far, estimate(model, far)).untrusted_because == ref.untrusted_because
+    # a part that raises drops the check: its estimates stay pending until the next refresh
+    prop.update(eq, est)
+
+    def broken(*_: Any, **__: Any) -> Any:
+        raise RuntimeError('no memory')
+
+    monkeypatch.setattr(un, 'solve_steady', broken)
+    with pytest.raises(RuntimeError, match='no memory'):
+        prop.check_step()
+    assert not prop.check_pending and not prop.check_step()
+    assert prop.update(eq, est).untrusted_because[0] == 'check_pending'

@@ -469,7 +469,7 @@ class SimNode(Node):
                 return waiting
             try:
                 prop.check_step()
-            except (InputError, SolverError, ConfigError) as err:
+            except Exception as err:  # a part that raises drops the check, never the node
                 self._warn_throttled(f'uncertainty check failed: {err}')
         return None
 
