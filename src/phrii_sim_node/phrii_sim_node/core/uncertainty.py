@@ -646,7 +646,8 @@ class Propagator:
 
     def _start_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
         """At a refresh: the nonlinearity check now, or (``defer_check``) in parts, one
-        source at a time (:meth:`check_step`); until its last part the estimates are not
+        source at a time, then the verdict (:meth:`check_step`); until its last part the
+        estimates are not
         trusted (``check_pending``). A refresh drops a check still under way: its
         sensitivities are no longer in use."""
         if not self.check:
@@ -662,20 +663,18 @@ class Propagator:
         return self._pending is not None
 
     def check_step(self) -> bool:
-        """Run the next part of a deferred nonlinearity check: one source's two solves,
-        and after the last source the verdict (the live node: while no input waits); True
-        when a part ran. The verdict is the one :meth:`departures` gives at the same
-        operating point, and only the update after the last part reports it; a part that
-        raises drops the check (the estimates stay ``check_pending`` until the next
-        refresh)."""
+        """Run the next part of a deferred nonlinearity check: one source's two solves per
+        part, in source order, then a last part that gives the verdict (the live node: one
+        part while no input waits); True when a part ran. The verdict is the one
+        :meth:`departures` gives at the same operating point, and only the update after
+        the last part reports it; a part that raises drops the check (the estimates stay
+        ``check_pending`` until the next refresh)."""
         c = self._pending
         if c is None:
             return False
         self._pending = None
-        n_src = len(self.sources.sources)
-        if len(c.failed) < n_src:
+        if len(c.failed) < len(self.sources.sources):
             self._respond(c, len(c.failed))
-        if len(c.failed) < n_src:
             self._pending = c
             return True
         self._departures, self._checked = self._verdict(c.g, c.a, c.b, c.floor, c.failed), True

@@ -17,10 +17,11 @@ bytes of a template filled in place); ``phrii/pressure_map`` and
 input, the same problem at most every ``PROBLEM_PERIOD``. An estimate that refreshed
 the uncertainty's sensitivities is published with ``uncertainty_trusted`` false
 (``untrusted_because``: ``check_pending``), and so is each estimate after it until the
-nonlinearity check of those sensitivities has run: in parts, one source's two solves at a
-time, whenever no torque input is waiting (:meth:`SimNode._idle`). ``untrusted_because``
-is the last field of both estimate messages, so an untrusted estimate is its template's
-bytes with that field's strings appended (:meth:`Template.data_with`).
+nonlinearity check of those sensitivities has run: in parts (a source's two solves each,
+then the verdict), one whenever no torque input is waiting (:meth:`SimNode._idle`).
+``untrusted_because`` is the last field of both estimate messages, so an untrusted
+estimate is its template's bytes with that field's strings appended
+(:meth:`Template.data_with`).
 """
 
 from __future__ import annotations
@@ -458,10 +459,10 @@ class SimNode(Node):
             pending = newer[0] if newer else self._idle()
 
     def _idle(self) -> bytes | None:
-        """While no torque input waits: the parts of a deferred uncertainty check, one
-        source's two solves at a time (``Propagator.check_step``), so that an input that
-        comes meanwhile waits for one part at most. Returns that input (None: the check
-        is done, or there is none)."""
+        """While no torque input waits: the parts of a deferred uncertainty check, one at a
+        time (``Propagator.check_step``: a source's two solves, or the verdict), so that
+        an input that comes meanwhile waits for one part at most. Returns that input
+        (None: the check is done, or there is none)."""
         prop = self.propagator
         while prop is not None and prop.check_pending:
             waiting: bytes | None = self._take_one(self._torque_sub, raw=True)
