@@ -80,3 +80,34 @@ def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_under_lockstep_the_check_runs_whole_before_the_next_input(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With ``ack_inputs`` (a lockstep replay) a waiting input does not stop the check:
+    which estimates say ``check_pending`` is then the same on every machine."""
+    import rclpy
+    from phrii_sim_node.live.sim_node import SimNode
+
+    rclpy.init(args=['--ros-args', '-p', 'ack_inputs:=true'])
+    node = None
+    try:
+        node = SimNode()
+        prop = node.propagator
+        assert prop is not None
+        node.pub_disp.publish = lambda _data: None  # type: ignore[method-assign]
+        node._solve_and_publish(joint_state(node, -0.5))
+        assert prop.check_pending
+        waiting = joint_state(node, -0.5)
+        take = node._take_one
+        monkeypatch.setattr(
+            node,
+            '_take_one',
+            lambda sub, raw=False: waiting if sub is node._torque_sub else take(sub, raw),
+        )
+        assert node._idle() is None and not prop.check_pending
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

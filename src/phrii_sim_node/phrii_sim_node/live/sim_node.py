@@ -462,10 +462,14 @@ class SimNode(Node):
         """While no torque input waits: the parts of a deferred uncertainty check, one at a
         time (``Propagator.check_step``: a source's two solves, or the verdict), so that
         an input that comes meanwhile waits for one part at most. Returns that input
-        (None: the check is done, or there is none)."""
+        (None: the check is done, or there is none). Under a lockstep replay
+        (``ack_inputs``) the parts all run at once, as an input there is published only
+        once the last is answered: so which estimates say ``check_pending`` does not
+        depend on the machine's timing, and two runs give the same bag."""
         prop = self.propagator
+        lockstep = self.pub_ack is not None
         while prop is not None and prop.check_pending:
-            waiting: bytes | None = self._take_one(self._torque_sub, raw=True)
+            waiting: bytes | None = None if lockstep else self._take_one(self._torque_sub, True)
             if waiting is not None:
                 return waiting
             try:
