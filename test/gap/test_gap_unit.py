@@ -241,20 +241,18 @@ from phrii_sim_node.cli.gap import main
 sys.exit(main(sys.argv[2:]))
 """
 
-#: prints the child processes of a pid while it runs (until terminated)
+#: prints the child processes of a pid while it runs (until terminated), by conftest's
+#: ``children``; argv: the pid, the folder of conftest.py
 _PROBE = """
 import signal, sys, time
-from pathlib import Path
-pid, seen = sys.argv[1], set()
+seen = set()
 def out(*_):
     print(' '.join(map(str, seen)), flush=True); sys.exit(0)
 signal.signal(signal.SIGTERM, out)
+sys.path.insert(0, sys.argv[2])
+from conftest import children
 while True:
-    for t in Path(f'/proc/{pid}/task').glob('*'):
-        try:
-            seen.update(int(k) for k in (t / 'children').read_text().split())
-        except OSError:
-            pass
+    seen.update(children(int(sys.argv[1])))
     time.sleep(0.002)
 """
 
@@ -264,7 +262,9 @@ def _gap_watched(argv: list[str], beside: bool) -> set[int]:
     the child processes it had meanwhile, polled from /proc by a third process."""
     gap = subprocess.Popen([sys.executable, '-c', _GAP, 'thread' if beside else '-', *argv])
     probe = subprocess.Popen(
-        [sys.executable, '-c', _PROBE, str(gap.pid)], stdout=subprocess.PIPE, text=True
+        [sys.executable, '-c', _PROBE, str(gap.pid), str(Path(__file__).parents[1])],
+        stdout=subprocess.PIPE,
+        text=True,
     )
     try:
         assert gap.wait(timeout=120) == 0

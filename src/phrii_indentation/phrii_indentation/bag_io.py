@@ -82,7 +82,7 @@ def read_raw(path: Path, topics: dict[str, str]) -> dict[str, list[bytes | memor
                 raise BagError(msg)
         conns = [c for c in reader.connections if c.topic in topics]
         raw: dict[str, list[bytes | memoryview]] = {t: [] for t in topics}
-        once = read_mcap(path, conns) if path.is_dir() else None  # one pass over an MCAP file
+        once = read_mcap(path, conns)  # one pass over an MCAP bag's file
         if once is not None:
             for topic, items in once.items():
                 raw[topic] = [data for _, data in items]

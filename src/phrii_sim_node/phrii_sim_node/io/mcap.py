@@ -51,11 +51,9 @@ def read_topics(path: Path, topics: set[str]) -> dict[str, list[tuple[int, bytes
         raise UnreadError('magic')
     channels: dict[int, str] = {}
     seen: set[int] = set()
-    found: dict[str, list[tuple[int, int, bytes]]] = {t: [] for t in topics}
-    order = 0
+    found: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
 
     def records(data: bytes | memoryview, pos: int, end: int) -> None:
-        nonlocal order
         while pos < end:
             op = data[pos]
             (length,) = _U64.unpack_from(data, pos + 1)
@@ -69,8 +67,7 @@ def read_topics(path: Path, topics: set[str]) -> dict[str, list[tuple[int, bytes
                     if cid not in seen:
                         raise UnreadError('message before its channel')
                     continue
-                found[topic].append((log_time, order, bytes(data[body + 22 : pos])))
-                order += 1
+                found[topic].append((log_time, bytes(data[body + 22 : pos])))
             elif op == OP_CHANNEL:
                 (cid,) = _U16.unpack_from(data, body)
                 (n,) = _U32.unpack_from(data, body + 4)
@@ -95,8 +92,6 @@ def read_topics(path: Path, topics: set[str]) -> dict[str, list[tuple[int, bytes
         records(memoryview(buf), 8, len(buf) - 8)
     except (struct.error, IndexError, UnicodeDecodeError) as err:
         raise UnreadError(str(err)) from err
-    out: dict[str, list[tuple[int, bytes]]] = {}
-    for topic, items in found.items():
-        items.sort(key=lambda m: (m[0], m[1]))
-        out[topic] = [(t, data) for t, _, data in items]
-    return out
+    for items in found.values():
+        items.sort(key=lambda m: m[0])  # stable: ties stay in file order
+    return found
