@@ -35,6 +35,7 @@ from ..core.network import Network, parse_network
 from ..gap import catalogue
 from ..gap.data import make_points, read_measured
 from ..gap.fit import Session
+from ..gap.memory import memory_route
 from ..gap.runner import Runner
 from ..gap.synth import (
     SynthOptions,
@@ -133,6 +134,9 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
                 res = withdraw_anatomy_fragile(res, check)
                 extra_an['withdrawn'] = [e for e in named if e not in res.selected]
         extra['anatomy'] = extra_an
+    if not args.no_creep:
+        # relaxation named from the holds' creep when the rule ends at a model-form error
+        res = memory_route(net, sessions, res)
     if figures is not None:  # drawn while the next session is chosen
         figures.submit(draw_figures, figure_data(sessions, res))
     nxt = None
@@ -355,6 +359,11 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         '--no-plots', action='store_true', help='write no figures (saves 1-2 s a run in studies)'
+    )
+    r.add_argument(
+        '--no-creep',
+        action='store_true',
+        help='do not name relaxation from the creep during holds after a model-form error',
     )
     r.add_argument(
         '--anatomy',

@@ -18,6 +18,7 @@ from ..core.network import Network
 from ..io.yamlio import dump_yaml, load_yaml, unshared, write_atomic, write_text_atomic
 from . import catalogue
 from .fit import Fit, Session, param_report
+from .memory import diagnose, statements
 from .runner import CHANNELS
 from .workflow import Result, by_condition, disagreement
 
@@ -136,15 +137,24 @@ def build_report(
             )
     sel = []
     fr = param_report(final)
+    creep = res.memory if res.memory.get('named_from_creep') else {}
     for e in res.selected:
         ident = {k.split('.', 1)[1]: v for k, v in fr.items() if k.startswith(e + '.')}
+        by_creep = bool(creep) and e == res.selected[-1]
+        ci = {p: v['ci95'] for p, v in ident.items() if 'ci95' in v}
         sel.append(
             {
                 'effect': e,
                 'params': final.effect_params(e),
-                'ci95': {p: v['ci95'] for p, v in ident.items() if 'ci95' in v},
-                'unidentifiable': [p for p, v in ident.items() if not v['identifiable']],
+                # named from the holds' creep: its parameters' intervals are the creep fit's
+                'ci95': creep['creep_fit_ci95'] if by_creep else ci,
+                'unidentifiable': [
+                    p
+                    for p, v in ident.items()
+                    if (p not in creep['creep_fit_ci95'] if by_creep else not v['identifiable'])
+                ],
                 'explanation': catalogue.EXPLANATIONS[e],
+                'named_by': 'creep' if by_creep else 'rule',
             }
         )
     amb = []
@@ -199,6 +209,10 @@ def build_report(
         'gap_reduction': (1.0 - ga / gb) if gb > 0 and res.selected else 0.0,
         'rmse_reduction': 1.0 - final.cv_rmse / base.cv_rmse,
         'sensitivity_to_priors': res.sensitivity,
+        'memory': {
+            **res.memory,
+            'diagnosis': [m.as_dict() for m in diagnose([s.points for s in sessions], base.pred)],
+        },
         'augmented_config': augmented,
         'outcome': res.outcome,
         'picked': res.picked,
@@ -493,6 +507,10 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
         lines += [f'- {d["statement"]}' for d in rep['disagreement'][:8]]
     else:
         lines += ['- Nowhere beyond the noise: the baseline (priors re-fitted) fits.']
+    diagnosis = rep.get('memory', {}).get('diagnosis', [])
+    if diagnosis and rep['outcome'] != 'fits':
+        lines += ['', '## Memory (holds at the same load)', '']
+        lines += [f'- {m}' for m in statements(diagnosis)]
     lines += [
         '',
         '## Candidates (round 1 first)',
@@ -519,6 +537,8 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
                 for k, v in s['params'].items()
             )
             lines += [f'**{s["effect"]}**: {ps}', '', s['explanation'], '']
+            if s.get('named_by') == 'creep':
+                lines += [rep['rounds'][-1]['note'] + '.', '']
     elif rep.get('outcome') == 'model_form_error':
         mf = rep['model_form_error']
         lines += [

@@ -140,6 +140,7 @@ class Result:
     sensitivity: dict[str, Any] = field(default_factory=dict)
     outcome: str = 'fits'  # named | ambiguous | fits | model_form_error
     picked: bool = False
+    memory: dict[str, Any] = field(default_factory=dict)  # the creep test (gap.memory)
 
 
 # -------------------------------------------------------------- conditions and disagreement
