@@ -445,6 +445,12 @@ static int take(PyObject *o, Buf *x, int writable, Py_ssize_t need, const char *
     return 0;
 }
 
+/* Release the buffers of bf[0..n) that were taken. */
+static void release(Buf *bf, int n) {
+    for (int k = 0; k < n; k++)
+        if (bf[k].held) PyBuffer_Release(&bf[k].b);
+}
+
 /* Point each of dst[0..n) at consecutive runs of len[k] doubles from p; returns the end. */
 static const double *unpack(const double *p, const double **dst[], const long len[], long n) {
     for (long k = 0; k < n; k++) {
@@ -1038,6 +1044,152 @@ static int slips(const double *out, long U) {
     for (long u = 0; u < U; u++)
         if (out[2 * U + u] == 2.0) return 1; /* ContactState.SLIPPING */
     return 0;
+}
+
+/* Doubles of warm_step's buffer after the input buffer: q (N), lam (m), newton's F, K, C,
+ * site fields and tensions, finish's outputs, then the estimate as outputs.Estimate holds
+ * it: translation and rotation (3A each, 2D padded: x, y, 0 and 0, 0, angle), site
+ * positions (3U, padded), normal force (U), tangential force along the first tangent (U)
+ * and the peak pressure (1). */
+static Py_ssize_t warm_len(const Net *z, const long long *ai) {
+    const long N = z->N, U = z->U, A = (long)ai[0];
+    return N + z->m + N + 2 * N * N + (2 + 3 * (z->d - 1)) * U + z->S + finish_len(z, ai) +
+           6 * A + 5 * U + 1;
+}
+
+/* warm_step(ints, stat, inp, aints, astat, bone, loads_i, loads_d, u, slip, relax, dt,
+ *           q_last, lam_last, q_prev, lam_prev, s, tol, max_iter, buf)
+ *   -> (status, iterations, max force residual)
+ * One warm-started static solve of the live estimator (estimator.Estimator.step, quasi-
+ * static) in one call: a copy of the input buffer inp (solvers._static_inputs' template)
+ * gets the torque terms of the inputs u (model.input_loads), the history (slip, relax)
+ * and the Maxwell factor of a step of dt [s] (solvers.relax_factor; dt <= 0 or infinite:
+ * relaxed); Newton starts from q_last + s (q_last - q_prev) (the same for lam; s = 0: from
+ * q_last, the *_prev may be None); when it converges, finish and the estimate follow.
+ *   loads_i: NM, T, moment input columns (NM), thickening input columns (T)
+ *   loads_d: moment signs (NM), thickening gains (U), Maxwell tau (U)
+ *   buf:     the input buffer (input_len), then warm_len doubles (see there), written;
+ *            past newton's outputs only after convergence (status 0). */
+static PyObject *py_warm_step(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o[20];
+    double dt, s, tol;
+    long max_iter;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOdOOOOddlO", &o[0], &o[1], &o[2], &o[3], &o[4],
+                          &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &dt, &o[12], &o[13],
+                          &o[14], &o[15], &s, &tol, &max_iter, &o[19]))
+        return NULL;
+    Net z;
+    Solver sv = {0};
+    long nbones, nref;
+    PyObject *ret = NULL;
+    Buf bf[20];
+    memset(bf, 0, sizeof(bf));
+    if (load_net(o, bf, &z) < 0) goto done;
+    const long N = z.N, U = z.U, m = z.m, d = z.d, kd = d - 1;
+    if (take(o[3], &bf[3], 0, 8 * 2, "aints") < 0) goto done;
+    if (check_attachments(&z, &bf[3], &nbones, &nref) < 0) goto done;
+    const long long *ai = (const long long *)bf[3].b.buf;
+    const long A = (long)ai[0];
+    if (take(o[4], &bf[4], 0, 8 * (U + nref), "astat") < 0) goto done;
+    if (take(o[5], &bf[5], 0, 8 * bone_len(&z) * nbones, "bone") < 0) goto done;
+    if (take(o[6], &bf[6], 0, 8 * 2, "loads_i") < 0) goto done;
+    const long long *li = (const long long *)bf[6].b.buf;
+    const long NM = (long)li[0], T = (long)li[1];
+    if (NM != z.NM || T < 0 || bf[6].b.len < 8 * (2 + NM + T)) {
+        PyErr_SetString(PyExc_ValueError, "kernel: loads_i does not fit the network");
+        goto done;
+    }
+    if (take(o[7], &bf[7], 0, 8 * (NM + 2 * U), "loads_d") < 0) goto done;
+    if (take(o[8], &bf[8], 0, 0, "u") < 0) goto done;
+    const long nu = (long)(bf[8].b.len / 8);
+    for (long k = 0; k < NM + T; k++)
+        if (li[2 + k] < 0 || li[2 + k] >= nu) {
+            PyErr_SetString(PyExc_ValueError, "kernel: an input column out of range");
+            goto done;
+        }
+    if (take(o[9], &bf[9], 0, 8 * kd * U, "slip") < 0) goto done;
+    if (take(o[10], &bf[10], 0, 8 * U, "relax") < 0) goto done;
+    if (take(o[12], &bf[12], 0, 8 * N, "q_last") < 0) goto done;
+    if (take(o[13], &bf[13], 0, 8 * m, "lam_last") < 0) goto done;
+    if (s != 0.0) {
+        if (take(o[14], &bf[14], 0, 8 * N, "q_prev") < 0) goto done;
+        if (take(o[15], &bf[15], 0, 8 * m, "lam_prev") < 0) goto done;
+    }
+    const Py_ssize_t n_inp = input_len(&z);
+    if (take(o[19], &bf[19], 1, 8 * (n_inp + warm_len(&z, ai)), "buf") < 0) goto done;
+    double *inp = (double *)bf[19].b.buf, *q = inp + n_inp, *lam = q + N, *F = lam + m;
+    double *K = F + N, *C = K + N * N, *site = C + N * N, *tension = site + (2 + 3 * kd) * U;
+    double *fin = tension + z.S, *est = fin + finish_len(&z, ai);
+    const double *ud = (const double *)bf[8].b.buf, *ld = (const double *)bf[7].b.buf;
+    memcpy(inp, bf[2].b.buf, sizeof(double) * n_inp);
+    {
+        /* the Maxwell factor (solvers.relax_factor), then the torque terms */
+        const double *tau = ld + NM + U;
+        double fac[U > 0 ? U : 1];
+        for (long u = 0; u < U; u++)
+            fac[u] = dt > 0.0 && isfinite(dt) ? 1.0 / (1.0 + dt / tau[u]) : 0.0;
+        Steps st;
+        memset(&st, 0, sizeof(st));
+        st.NM = NM;
+        st.T = T;
+        st.mcol = li + 2;
+        st.tcol = li + 2 + NM;
+        st.msign = ld;
+        st.tgain = ld + NM;
+        load_inputs(&z, &st, ud, fac, inp);
+    }
+    memcpy(inp + slip_offset(&z), bf[9].b.buf, sizeof(double) * kd * U);
+    memcpy(inp + slip_offset(&z) + kd * U, bf[10].b.buf, sizeof(double) * U);
+    bind_inputs(&z, inp);
+    {
+        const double *ql = (const double *)bf[12].b.buf, *ll = (const double *)bf[13].b.buf;
+        if (s != 0.0) {
+            const double *qp = (const double *)bf[14].b.buf, *lp = (const double *)bf[15].b.buf;
+            for (long k = 0; k < N; k++) q[k] = ql[k] + s * (ql[k] - qp[k]);
+            for (long k = 0; k < m; k++) lam[k] = ll[k] + s * (ll[k] - lp[k]);
+        } else {
+            memcpy(q, ql, sizeof(double) * N);
+            memcpy(lam, ll, sizeof(double) * m);
+        }
+    }
+    if (solver_init(&sv, &z, F, K, C, site, tension) < 0) goto done;
+    int status, it;
+    double rmax;
+    const double *as = (const double *)bf[4].b.buf, *bone = (const double *)bf[5].b.buf;
+    Py_BEGIN_ALLOW_THREADS
+    status = newton_core(&z, &sv, q, lam, tol, max_iter, &it, &rmax);
+    if (status == 0) {
+        finish_core(&z, site, q, ai, as, bone, fin);
+        const double *press = fin + (kd + 2) * U, *trans = press + U, *rot = trans + d * A;
+        double *tr3 = est, *rot3 = tr3 + 3 * A, *pos3 = rot3 + 3 * A, *fn = pos3 + 3 * U;
+        double *ft = fn + U, *peak = ft + U;
+        for (long a = 0; a < A; a++)
+            for (long c = 0; c < 3; c++) {
+                tr3[3 * a + c] = c < d ? trans[d * a + c] : 0.0;
+                rot3[3 * a + c] = d == 3 ? rot[3 * a + c] : (c == 2 ? rot[a] : 0.0);
+            }
+        for (long u = 0; u < U; u++) {
+            for (long c = 0; c < 3; c++) pos3[3 * u + c] = c < d ? q[d * z.site_node[u] + c] : 0.0;
+            fn[u] = site[U + u];
+            ft[u] = site[2 * U + kd * u];
+        }
+        /* the highest pressure, at least 0 (numpy's max with initial=0: NaN propagates) */
+        *peak = 0.0;
+        for (long u = 0; u < U; u++) {
+            if (isnan(press[u])) {
+                *peak = NAN;
+                break;
+            }
+            if (press[u] > *peak) *peak = press[u];
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_BuildValue("iid", status, it, rmax);
+done:
+    solver_free(&sv);
+    release(bf, 20);
+    return ret;
 }
 
 /* sequence(ints, stat, aints, astat, inp, bone, warm_q, warm_lam, sub, tol, max_iter,
@@ -2200,6 +2352,11 @@ static PyMethodDef methods[] = {
      "unc_sensitivities(ints, stat, inp, q, lam, stats, inps, steps, sigma, aints, astat, "
      "bone, colour, qstep, kink_sigmas, out) -> status: one first-order uncertainty refresh "
      "(2D)"},
+    {"warm_step", py_warm_step, METH_VARARGS,
+     "warm_step(ints, stat, inp, aints, astat, bone, loads_i, loads_d, u, slip, relax, dt, "
+     "q_last, lam_last, q_prev, lam_prev, s, tol, max_iter, buf) -> (status, iterations, "
+     "max force residual): the live estimator's warm-started static solve, finish and "
+     "estimate in one call"},
     {"unc_check", py_unc_check, METH_VARARGS,
      "unc_check(delta, fn, trial, ut, pressure, state, ref_state, box, thr, gap, flags, kd, "
      "check) -> (stale, top, ties): the per-input staleness check and flags"},
@@ -2214,7 +2371,7 @@ static struct PyModuleDef module = {
 };
 
 /* bumped with every change of the array layout; kernel.py refuses a stale build */
-#define LAYOUT_VERSION 8
+#define LAYOUT_VERSION 9
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     PyObject *mod = PyModule_Create(&module);

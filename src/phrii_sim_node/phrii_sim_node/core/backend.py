@@ -10,7 +10,7 @@ from enum import Enum
 from typing import Any
 
 #: the kernel's array layout version (as in _kernel.c); a build of another layout is ignored
-LAYOUT_VERSION = 8
+LAYOUT_VERSION = 9
 #: the kernel's fixed buffer for the nodes of one moment load
 MAX_MOMENT_NODES = 64
 

@@ -10,10 +10,19 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
+from .backend import Backend
 from .errors import SolverError
-from .model import Model
+from .kernel import warm_step
+from .model import Model, Prepared
 from .outputs import Estimate, estimate
-from .solvers import Equilibrium, History, implicit_step, solve_steady
+from .solvers import (
+    MAX_STEP_M,
+    Equilibrium,
+    History,
+    implicit_step,
+    solve_steady,
+    static_template,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -63,14 +72,8 @@ class Estimator:
         controller change smoothly, so Newton then needs one iteration less)."""
         last, prev = self._last, self._prev
         assert last is not None
-        if prev is None:
-            return last
-        du = last.u - prev.u
-        nrm = float(du @ du)
-        if nrm == 0.0:
-            return last
-        s = min(2.0, max(0.0, float((u - last.u) @ du) / nrm))
-        if s == 0.0:
+        s = self._scale(u)
+        if s == 0.0 or prev is None:
             return last
         # a guess: only its q and lam are read (and no outputs at last.q are its outputs);
         # built directly, dataclasses.replace costs more than the extrapolation
@@ -83,6 +86,68 @@ class Estimator:
             last.residual,
             last.u,
         )
+
+    def _scale(self, u: FloatArray) -> float:
+        """How far along the last step :meth:`_predicted` moves the last solution (0: not)."""
+        last, prev = self._last, self._prev
+        if last is None or prev is None:
+            return 0.0
+        du = last.u - prev.u
+        nrm = float(du @ du)
+        if nrm == 0.0:
+            return 0.0
+        return min(2.0, max(0.0, float((u - last.u) @ du) / nrm))
+
+    def _warm(self, u: FloatArray, dt: float) -> tuple[Equilibrium, Estimate] | None:
+        """The quasi-static step from :meth:`_predicted`'s start, with its outputs, in one
+        call into the compiled kernel (:func:`kernel.warm_step`), where the inputs differ
+        from the last solve's only in their torque-driven terms; None where that does not
+        apply or Newton did not converge from that start (the caller then takes the full
+        path: the same start, then its fall-backs)."""
+        model, last, prev = self.model, self._last, self._prev
+        assert last is not None
+        hit = static_template(model, u)
+        if hit is None:
+            return None
+        base, template = hit
+        s = self._scale(u)
+        hist = last.history
+        try:
+            w, _ = warm_step(
+                model, template, u, hist.slip, hist.relax, dt, (last.q, last.lam),
+                None if s == 0.0 or prev is None else (prev.q, prev.lam), s, 1e-10, 60,
+                MAX_STEP_M,
+            )  # fmt: skip
+        except (ValueError, BufferError):  # an array the kernel cannot read in place
+            return None
+        if w is None:
+            return None
+        fin, o = w.finished, (2 * model.dim + model.dim * (model.dim - 1)) * model.n_sites
+        o_tau = o + (3 + model.dim - 1) * model.n_sites + 3 * len(model.seg_i)
+        o_tau += model.dim * len(model.force_node)
+        prep = Prepared(
+            u, base.bone_R, base.bone_o, base.anchor, base.normal, base.tangent,
+            w.inp[o : o + model.n_sites], base.seg_pretension,
+            w.inp[o_tau : o_tau + len(base.moment_tau)], base.seg_fastened, base.seg_k,
+            base.force_vec,
+        )  # fmt: skip
+        eq = Equilibrium(
+            w.q,
+            w.lam,
+            History(fin.slip, fin.relax),
+            w.forces,
+            w.iterations,
+            w.residual,
+            u,
+            None,
+            prep,
+            fin,
+        )
+        est = Estimate(
+            w.translation, w.rotation, w.site_position, w.normal_force, w.tangential_force,
+            fin.pressure, fin.state, fin.strap_tension, w.peak_pressure,
+        )  # fmt: skip
+        return eq, est
 
     @property
     def last(self) -> Equilibrium | None:
@@ -99,6 +164,15 @@ class Estimator:
             if self.mode is Mode.DYNAMIC:
                 eq.v = np.zeros_like(eq.q)
         elif self.mode is Mode.QUASI_STATIC:
+            fast = (
+                self._warm(np.asarray(u, dtype=float), float(dt or 0.0))
+                if self.model.backend is Backend.COMPILED
+                else None
+            )
+            if fast is not None:
+                self._prev, self._last = self._last, fast[0]
+                self._t = t
+                return Step(t, fast[1], fast[0])
             guess = self._predicted(u)
             try:
                 eq = solve_steady(

@@ -277,6 +277,97 @@ def static_solve(
     return (q, lam, forces, int(it), float(rmax), fin)
 
 
+@dataclass(frozen=True)
+class Warm:
+    """What :func:`warm_step` wrote: views of its one buffer."""
+
+    inp: FloatArray  # the solve's input buffer (the layout above)
+    q: FloatArray  # (N,) [m]
+    lam: FloatArray  # (m,) [N]
+    forces: Forces  # at q (C not written)
+    finished: Finished
+    translation: FloatArray  # (A, 3) [m], 2D padded with z = 0
+    rotation: FloatArray  # (A, 3) [rad], 2D: (0, 0, angle)
+    site_position: FloatArray  # (U, 3) [m], 2D padded with z = 0
+    normal_force: FloatArray  # (U,) [N]
+    tangential_force: FloatArray  # (U,) along the first tangent [N]
+    peak_pressure: float  # [Pa]
+    iterations: int
+    residual: float  # max |Q + J^T lambda| [N]
+
+
+def _warm_loads(model: Model) -> tuple[NDArray[np.int64], FloatArray]:
+    """``warm_step``'s loads_i and loads_d: how the inputs enter as torque terms
+    (:func:`model.input_loads`), and the Maxwell time constants."""
+    hit: Any = model.cache.get(b'kernel_warm_loads')
+    if hit is not None:
+        return hit  # type: ignore[no-any-return]
+    mi, ti = model.moment_input.tolist(), model.thickening_inputs.tolist()
+    ints = np.array([len(mi), len(ti), *mi, *ti], dtype=np.int64)
+    dbl = np.concatenate([model.moment_sign, model.thicken_gain, model.tau]).astype(float)
+    out = (ints, dbl)
+    model.cache[b'kernel_warm_loads'] = out  # type: ignore[assignment]
+    return out
+
+
+def warm_step(
+    model: Model,
+    template: tuple[FloatArray, FloatArray],
+    u: FloatArray,
+    slip: FloatArray,
+    relax: FloatArray,
+    dt: float,
+    last: tuple[FloatArray, FloatArray],
+    prev: tuple[FloatArray, FloatArray] | None,
+    s: float,
+    tol: float,
+    max_iter: int,
+    max_step: float,
+) -> tuple[Warm | None, int]:
+    """:func:`static_solve` and the outputs of ``outputs.estimate`` in one call into C,
+    for the live estimator's warm start: the inputs ``u`` (n_inputs,) differ from those of
+    ``template`` (:func:`input_template`) only in their torque-driven terms; the history
+    ``slip`` (U, d - 1), ``relax`` (U,) [m] and a quasi-static step of ``dt`` [s] (<= 0:
+    relaxed, as ``solvers.relax_factor``); Newton starts from ``last`` (q, lam) moved by
+    ``s`` times the step from ``prev`` (None: ``s`` is 0). The same numbers as
+    :func:`static_solve` followed by ``outputs.estimate``. (None, status) unless it
+    converged (the C Newton's status, as :data:`_FAILED`), then (the outputs, 0)."""
+    assert _c is not None
+    lay = layout(model, max_step)
+    aints, astat = _attachment_layout(model)
+    loads_i, loads_d = _warm_loads(model)
+    N, U, S, m = lay.N, lay.U, lay.S, lay.m
+    A, kd = len(model.attachment_names), model.dim - 1
+    n_inp, ns, nf = len(template[0]), (2 + 3 * kd) * U, finish_len(model)
+    o_out = n_inp + N + m
+    o_fin = o_out + N + 2 * N * N + ns + S
+    o_est = o_fin + nf
+    buf = np.empty(o_est + 6 * A + 5 * U + 1)
+    qp, lp = (None, None) if prev is None else prev
+    status, it, rmax = _c.warm_step(
+        lay.ints, lay.stat, template[0], aints, astat, template[1], loads_i, loads_d, u, slip,
+        relax, dt, last[0], last[1], qp, lp, s, tol, max_iter, buf,
+    )  # fmt: skip
+    if status != 0:
+        return None, int(status)
+    e = o_est
+    return Warm(
+        buf[:n_inp],
+        buf[n_inp : n_inp + N],
+        buf[n_inp + N : o_out],
+        _forces(buf[o_out:o_fin], N, U, kd, False),
+        _finished(model, buf[o_fin:o_est]),
+        buf[e : e + 3 * A].reshape(A, 3),
+        buf[e + 3 * A : e + 6 * A].reshape(A, 3),
+        buf[e + 6 * A : e + 6 * A + 3 * U].reshape(U, 3),
+        buf[e + 6 * A + 3 * U : e + 6 * A + 4 * U],
+        buf[e + 6 * A + 4 * U : e + 6 * A + 5 * U],
+        float(buf[-1]),
+        int(it),
+        float(rmax),
+    ), 0
+
+
 def _finish(
     model: Model, lay: Layout, bone: FloatArray, inp: FloatArray, tail: FloatArray, q: FloatArray
 ) -> Finished:
@@ -284,9 +375,14 @@ def _finish(
     history and the outputs."""
     assert _c is not None
     aints, astat = _attachment_layout(model)
-    U, A, d = lay.U, len(model.attachment_names), model.dim
     out = np.empty(finish_len(model))
     _c.finish(lay.ints, lay.stat, inp, tail, q, aints, astat, bone, out)
+    return _finished(model, out)
+
+
+def _finished(model: Model, out: FloatArray) -> Finished:
+    """:class:`Finished` viewing one row of ``finish``'s outputs."""
+    U, A, d = model.n_sites, len(model.attachment_names), model.dim
     o = (d - 1) * U  # slip (U, d - 1), then relax, state, pressure, translation, rotation
     nr = A if d == 2 else 3 * A
     return Finished(

@@ -260,12 +260,12 @@ def _torque_columns(model: Model) -> NDArray[np.int64]:
     return np.array(sorted(torque - other), dtype=np.int64)
 
 
-def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatArray, FloatArray]]:
-    """:func:`prepare` for ``u`` and the kernel's input buffer for it
-    (:func:`kernel.input_template`). Inputs that differ from the last ones only in the
-    torque-driven columns (a controller's stream) reuse the last geometry, fastened
-    lengths and buffer: only the torque terms (:func:`model.input_loads`) are new."""
-    u = np.asarray(u, dtype=float)
+def _static_hit(
+    model: Model, u: FloatArray
+) -> tuple[bytes, tuple[Prepared, tuple[FloatArray, FloatArray]] | None]:
+    """The key of ``u`` (float64) among the kept static inputs, and the :class:`Prepared`
+    and kernel input buffer kept for the last ones where ``u`` differs from them only in
+    finite torque-driven columns (else None)."""
     cols = cached(model, b'torque_columns', lambda: _torque_columns(model))
     key = u.copy()
     if u.shape == (len(model.input_names),):
@@ -273,7 +273,28 @@ def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatAr
     kb = key.tobytes()
     hit: Any = model.cache.get(b'static_inputs')
     if hit is not None and hit[0] == kb and all(map(math.isfinite, u[cols].tolist())):
-        base: Prepared = hit[1]
+        return kb, (hit[1], hit[2])
+    return kb, None
+
+
+def static_template(
+    model: Model, u: FloatArray
+) -> tuple[Prepared, tuple[FloatArray, FloatArray]] | None:
+    """For inputs ``u`` (n_inputs,) float64 that differ from the last static solve's only in
+    their torque-driven columns: that solve's :class:`Prepared` (its torque terms are not
+    ``u``'s) and kernel input buffer (:func:`kernel.warm_step`); else None."""
+    return _static_hit(model, u)[1]
+
+
+def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatArray, FloatArray]]:
+    """:func:`prepare` for ``u`` and the kernel's input buffer for it
+    (:func:`kernel.input_template`). Inputs that differ from the last ones only in the
+    torque-driven columns (a controller's stream) reuse the last geometry, fastened
+    lengths and buffer: only the torque terms (:func:`model.input_loads`) are new."""
+    u = np.asarray(u, dtype=float)
+    kb, hit = _static_hit(model, u)
+    if hit is not None:
+        base = hit[0]
         thickening, tau = input_loads(model, u)
         prep = Prepared(
             u,
@@ -289,7 +310,7 @@ def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatAr
             base.seg_k,
             base.force_vec,
         )
-        return prep, hit[2]
+        return prep, hit[1]
     prep = prepare(model, u)  # validates u
     template = input_template(model, prep)
     model.cache[b'static_inputs'] = (kb, prep, template)  # type: ignore[assignment]
