@@ -66,7 +66,7 @@ def test_warm_step_equals_the_full_path(k: int) -> None:
     served = []
     one_call = warm._warm
 
-    def counted(u: np.ndarray, dt: float) -> Any:
+    def counted(u: np.ndarray, dt: float | None) -> Any:
         got = one_call(u, dt)
         served.append(got is not None)
         return got

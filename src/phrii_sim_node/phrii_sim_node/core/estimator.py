@@ -98,56 +98,16 @@ class Estimator:
             return 0.0
         return min(2.0, max(0.0, float((u - last.u) @ du) / nrm))
 
-    def _warm(self, u: FloatArray, dt: float) -> tuple[Equilibrium, Estimate] | None:
-        """The quasi-static step from :meth:`_predicted`'s start, with its outputs, in one
-        call into the compiled kernel (:func:`kernel.warm_step`), where the inputs differ
-        from the last solve's only in their torque-driven terms; None where that does not
-        apply or Newton did not converge from that start (the caller then takes the full
-        path: the same start, then its fall-backs)."""
-        model, last, prev = self.model, self._last, self._prev
+    def _warm(self, u: FloatArray, dt: float | None) -> tuple[Equilibrium, Estimate] | None:
+        """The quasi-static step from :meth:`_predicted`'s start in one kernel call
+        (:func:`warm_solve`); None where that does not apply or Newton did not converge
+        from that start (the caller then takes the full path: the same start, then its
+        fall-backs)."""
+        last = self._last
         assert last is not None
-        hit = static_template(model, u)
-        if hit is None:
-            return None
-        base, template = hit
         s = self._scale(u)
-        hist = last.history
-        try:
-            w, _ = warm_step(
-                model, template, u, hist.slip, hist.relax, dt, (last.q, last.lam),
-                None if s == 0.0 or prev is None else (prev.q, prev.lam), s, 1e-10, 60,
-                MAX_STEP_M,
-            )  # fmt: skip
-        except (ValueError, BufferError):  # an array the kernel cannot read in place
-            return None
-        if w is None:
-            return None
-        fin, o = w.finished, (2 * model.dim + model.dim * (model.dim - 1)) * model.n_sites
-        o_tau = o + (3 + model.dim - 1) * model.n_sites + 3 * len(model.seg_i)
-        o_tau += model.dim * len(model.force_node)
-        prep = Prepared(
-            u, base.bone_R, base.bone_o, base.anchor, base.normal, base.tangent,
-            w.inp[o : o + model.n_sites], base.seg_pretension,
-            w.inp[o_tau : o_tau + len(base.moment_tau)], base.seg_fastened, base.seg_k,
-            base.force_vec,
-        )  # fmt: skip
-        eq = Equilibrium(
-            w.q,
-            w.lam,
-            History(fin.slip, fin.relax),
-            w.forces,
-            w.iterations,
-            w.residual,
-            u,
-            None,
-            prep,
-            fin,
-        )
-        est = Estimate(
-            w.translation, w.rotation, w.site_position, w.normal_force, w.tangential_force,
-            fin.pressure, fin.state, fin.strap_tension, w.peak_pressure,
-        )  # fmt: skip
-        return eq, est
+        prev = None if s == 0.0 else self._prev
+        return warm_solve(self.model, u, last, last.history, dt, s, prev)
 
     @property
     def last(self) -> Equilibrium | None:
@@ -164,11 +124,7 @@ class Estimator:
             if self.mode is Mode.DYNAMIC:
                 eq.v = np.zeros_like(eq.q)
         elif self.mode is Mode.QUASI_STATIC:
-            fast = (
-                self._warm(np.asarray(u, dtype=float), float(dt or 0.0))
-                if self.model.backend is Backend.COMPILED
-                else None
-            )
+            fast = self._warm(np.asarray(u, dtype=float), dt if dt else None)
             if fast is not None:
                 self._prev, self._last = self._last, fast[0]
                 self._t = t
@@ -198,6 +154,55 @@ class Estimator:
         self._prev, self._last = self._last, eq
         self._t = t
         return Step(t, estimate(self.model, eq), eq)
+
+
+def warm_solve(
+    model: Model,
+    u: FloatArray,
+    start: Equilibrium,
+    history: History,
+    dt: float | None,
+    s: float = 0.0,
+    prev: Equilibrium | None = None,
+) -> tuple[Equilibrium, Estimate] | None:
+    """``solve_steady(model, u, guess, history, dt, fallbacks=False)`` and its
+    ``outputs.estimate`` in one call into the compiled kernel (:func:`kernel.warm_step`),
+    the same numbers: ``guess`` is ``start`` moved ``s`` times along the step from
+    ``prev`` (as :meth:`Estimator._predicted`). None where it does not apply (not the
+    compiled backend, or ``u`` (n_inputs,) float64 differs from the model's last static
+    solve in more than its torque-driven columns) or where Newton did not converge."""
+    if model.backend is not Backend.COMPILED:
+        return None
+    hit = static_template(model, u)
+    if hit is None:
+        return None
+    base, template = hit
+    try:
+        w, _ = warm_step(
+            model, template, u, history.slip, history.relax, math.inf if dt is None else dt,
+            (start.q, start.lam), None if prev is None or s == 0.0 else (prev.q, prev.lam), s,
+            1e-10, 60, MAX_STEP_M,
+        )  # fmt: skip
+    except (ValueError, BufferError):  # an array the kernel cannot read in place
+        return None
+    if w is None:
+        return None
+    fin, o, o_tau = w.finished, w.thickening_at, w.moment_at
+    prep = Prepared(
+        u, base.bone_R, base.bone_o, base.anchor, base.normal, base.tangent,
+        w.inp[o : o + model.n_sites], base.seg_pretension,
+        w.inp[o_tau : o_tau + len(base.moment_tau)], base.seg_fastened, base.seg_k,
+        base.force_vec,
+    )  # fmt: skip
+    eq = Equilibrium(
+        w.q, w.lam, History(fin.slip, fin.relax), w.forces, w.iterations, w.residual, u,
+        None, prep, fin,
+    )  # fmt: skip
+    est = Estimate(
+        w.translation, w.rotation, w.site_position, w.normal_force, w.tangential_force,
+        fin.pressure, fin.state, fin.strap_tension, w.peak_pressure,
+    )  # fmt: skip
+    return eq, est
 
 
 def run(

@@ -294,6 +294,53 @@ class Warm:
     peak_pressure: float  # [Pa]
     iterations: int
     residual: float  # max |Q + J^T lambda| [N]
+    thickening_at: int  # where inp holds the thickening (U,) [m]
+    moment_at: int  # and the signed moments (entries,) [N m]
+
+
+@dataclass(frozen=True)
+class _WarmPlan:
+    """Per model: :func:`warm_step`'s layouts and where its buffer's parts start."""
+
+    ints: NDArray[np.int64]
+    stat: FloatArray
+    aints: NDArray[np.int64]
+    astat: FloatArray
+    loads_i: NDArray[np.int64]
+    loads_d: FloatArray
+    N: int
+    U: int
+    A: int
+    n_inp: int
+    o_out: int
+    o_fin: int
+    o_est: int
+    size: int
+    o_thick: int
+    o_tau: int
+
+
+def _warm_plan(model: Model, max_step: float, n_inp: int) -> _WarmPlan:
+    key = b'kernel_warm_plan'
+    hit: Any = model.cache.get(key)
+    if hit is not None and hit[0] == (max_step, n_inp):
+        return hit[1]  # type: ignore[no-any-return]
+    lay = layout(model, max_step)
+    aints, astat = _attachment_layout(model)
+    loads_i, loads_d = _warm_loads(model)
+    N, U, S, m, d = lay.N, lay.U, lay.S, lay.m, model.dim
+    A, kd = len(model.attachment_names), d - 1
+    o_out = n_inp + N + m
+    o_fin = o_out + N + 2 * N * N + (2 + 3 * kd) * U + S
+    o_est = o_fin + finish_len(model)
+    o_thick = (2 * d + d * kd) * U
+    o_tau = o_thick + (3 + kd) * U + 3 * S + d * len(model.force_node)
+    plan = _WarmPlan(
+        lay.ints, lay.stat, aints, astat, loads_i, loads_d, N, U, A, n_inp, o_out, o_fin,
+        o_est, o_est + 6 * A + 5 * U + 1, o_thick, o_tau,
+    )  # fmt: skip
+    model.cache[key] = ((max_step, n_inp), plan)  # type: ignore[assignment]
+    return plan
 
 
 def _warm_loads(model: Model) -> tuple[NDArray[np.int64], FloatArray]:
@@ -327,36 +374,28 @@ def warm_step(
     """:func:`static_solve` and the outputs of ``outputs.estimate`` in one call into C,
     for the live estimator's warm start: the inputs ``u`` (n_inputs,) differ from those of
     ``template`` (:func:`input_template`) only in their torque-driven terms; the history
-    ``slip`` (U, d - 1), ``relax`` (U,) [m] and a quasi-static step of ``dt`` [s] (<= 0:
-    relaxed, as ``solvers.relax_factor``); Newton starts from ``last`` (q, lam) moved by
+    ``slip`` (U, d - 1), ``relax`` (U,) [m] and a quasi-static step of ``dt`` [s]
+    (infinite: relaxed, as ``solvers.relax_factor``); Newton starts from ``last`` (q, lam) moved by
     ``s`` times the step from ``prev`` (None: ``s`` is 0). The same numbers as
     :func:`static_solve` followed by ``outputs.estimate``. (None, status) unless it
     converged (the C Newton's status, as :data:`_FAILED`), then (the outputs, 0)."""
     assert _c is not None
-    lay = layout(model, max_step)
-    aints, astat = _attachment_layout(model)
-    loads_i, loads_d = _warm_loads(model)
-    N, U, S, m = lay.N, lay.U, lay.S, lay.m
-    A, kd = len(model.attachment_names), model.dim - 1
-    n_inp, ns, nf = len(template[0]), (2 + 3 * kd) * U, finish_len(model)
-    o_out = n_inp + N + m
-    o_fin = o_out + N + 2 * N * N + ns + S
-    o_est = o_fin + nf
-    buf = np.empty(o_est + 6 * A + 5 * U + 1)
+    p = _warm_plan(model, max_step, len(template[0]))
+    buf = np.empty(p.size)
     qp, lp = (None, None) if prev is None else prev
     status, it, rmax = _c.warm_step(
-        lay.ints, lay.stat, template[0], aints, astat, template[1], loads_i, loads_d, u, slip,
-        relax, dt, last[0], last[1], qp, lp, s, tol, max_iter, buf,
+        p.ints, p.stat, template[0], p.aints, p.astat, template[1], p.loads_i, p.loads_d, u,
+        slip, relax, dt, last[0], last[1], qp, lp, s, tol, max_iter, buf,
     )  # fmt: skip
     if status != 0:
         return None, int(status)
-    e = o_est
+    N, U, A, e, n_inp, o_out, o_fin = p.N, p.U, p.A, p.o_est, p.n_inp, p.o_out, p.o_fin
     return Warm(
         buf[:n_inp],
         buf[n_inp : n_inp + N],
         buf[n_inp + N : o_out],
-        _forces(buf[o_out:o_fin], N, U, kd, False),
-        _finished(model, buf[o_fin:o_est]),
+        _forces(buf[o_out:o_fin], N, U, model.dim - 1, False),
+        _finished(model, buf[o_fin:e]),
         buf[e : e + 3 * A].reshape(A, 3),
         buf[e + 3 * A : e + 6 * A].reshape(A, 3),
         buf[e + 6 * A : e + 6 * A + 3 * U].reshape(U, 3),
@@ -365,6 +404,8 @@ def warm_step(
         float(buf[-1]),
         int(it),
         float(rmax),
+        p.o_thick,
+        p.o_tau,
     ), 0
 
 

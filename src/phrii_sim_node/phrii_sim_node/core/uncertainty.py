@@ -52,6 +52,7 @@ from .network import Network
 from .outputs import Estimate, _attachments, _attachments_2d, estimate
 from .solvers import (
     Equilibrium,
+    _static_inputs,
     constraints,
     forces,
     kkt_matrix,
@@ -1093,7 +1094,8 @@ class Propagator:
             uz = u.copy()
             uz[self.model.input_index(s.input)] += z
             return self.model, prepare(self.model, uz)
-        return mz, prepare(mz, u)
+        # the perturbed model serves the refreshes alone: its static inputs are kept
+        return mz, _static_inputs(mz, u)[0]
 
     def _flags(
         self, f: Forces, delta: list[float], est: Estimate
