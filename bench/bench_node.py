@@ -33,7 +33,25 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, int, int, float]:
+def thread_seconds(pid: int) -> dict[str, float]:
+    """User + system CPU time so far of each of a process's threads, summed per thread
+    name [s] (Linux /proc; threads that ended are not counted)."""
+    out: dict[str, float] = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            stat = (task / 'stat').read_text()
+        except OSError:  # the thread ended meanwhile
+            continue
+        name = stat[stat.index('(') + 1 : stat.rindex(')')]
+        fields = stat.rsplit(')', 1)[1].split()
+        t = (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+        out[name] = out.get(name, 0.0) + t
+    return out
+
+
+def run_one(
+    cmd: list[str], rate: float, seconds: float, threads: bool = False
+) -> tuple[float, float, int, int, float]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -114,6 +132,7 @@ def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, 
         sent: list[int] = []
         n = int(rate * seconds)
         cpu0 = cpu_seconds(proc.pid)
+        per0 = thread_seconds(proc.pid) if threads else {}
         t0 = time.perf_counter()
         for i in range(n):
             due = t0 + i / rate
@@ -130,6 +149,14 @@ def run_one(cmd: list[str], rate: float, seconds: float) -> tuple[float, float, 
             tq.publish(j)
         time.sleep(1.2)  # the last outputs and one more diagnostics period
         cpu = cpu_seconds(proc.pid) - cpu0
+        if threads:
+            per = thread_seconds(proc.pid)
+            shares = sorted(((t - per0.get(k, 0.0), k) for k, t in per.items()), reverse=True)
+            print(
+                '    CPU per input by thread: '
+                + ', '.join(f'{k} {1e6 * t / n:.0f} us' for t, k in shares if t > 0),
+                flush=True,
+            )
         skipped = len(set(sent) - got)
         a = np.array(lat) if lat else np.array([np.nan])
         if diag and before:
@@ -159,6 +186,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--rates', type=float, nargs='+', default=[100.0, 250.0, 500.0, 750.0, 1000.0])
     ap.add_argument('--seconds', type=float, default=3.0)
+    ap.add_argument(
+        '--threads', action='store_true', help="also print each process's CPU per input by thread"
+    )
     args = ap.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
@@ -170,7 +200,7 @@ def main() -> int:
     results: dict[str, dict[float, tuple[float, float, int, int, float]]] = {k: {} for k in targets}
     for rate in args.rates:
         for name, cmd in targets.items():
-            results[name][rate] = run_one(cmd, rate, args.seconds)
+            results[name][rate] = run_one(cmd, rate, args.seconds, args.threads)
             med, p99, sk, n, cpu = results[name][rate]
             print(
                 f'{name:12s} {rate:6.0f} Hz: latency median {med * 1e3:6.2f} ms, '

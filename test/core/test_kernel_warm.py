@@ -5,7 +5,7 @@ changes, gaps of no time and Maxwell relaxation; and a live input costs one kern
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
@@ -15,6 +15,7 @@ from phrii_sim_node.core.backend import compiled_available
 from phrii_sim_node.core.estimator import Estimator, Step
 from phrii_sim_node.core.model import Model, compile_model
 from phrii_sim_node.core.network import Network
+from phrii_sim_node.core.outputs import estimate
 
 from .test_backends import _networks as backend_networks
 
@@ -48,6 +49,8 @@ def _stream(m: Model, n: int = 40) -> list[tuple[float, np.ndarray]]:
 
 def _same(a: Any, b: Any, what: str) -> None:
     for f in fields(a):
+        if f.name == 'padded':  # Finished's outputs for estimate: compared as the estimate
+            continue
         x, y = getattr(a, f.name), getattr(b, f.name)
         if x is None or y is None:
             assert x is y, f'{what}.{f.name}'
@@ -76,6 +79,12 @@ def test_warm_step_equals_the_full_path(k: int) -> None:
         a, b = warm.step(t, u), full.step(t, u)
         _same(a.estimate, b.estimate, 'estimate')
         ea, eb = a.equilibrium, b.equilibrium
+        # the outputs the kernel wrote are those outputs.estimate computes from the rest
+        # (a solve that needed the fall-backs has none)
+        assert ea.finished is not None
+        if ea.finished.padded is not None:
+            rest = replace(ea, finished=replace(ea.finished, padded=None))
+            _same(a.estimate, estimate(m, rest), 'estimate from finish')
         for name in ('q', 'lam', 'u', 'iterations', 'residual'):
             np.testing.assert_array_equal(getattr(ea, name), getattr(eb, name), err_msg=name)
         _same(ea.history, eb.history, 'history')

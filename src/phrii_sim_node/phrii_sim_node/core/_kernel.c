@@ -1063,7 +1063,7 @@ static Py_ssize_t warm_len(const Net *z, const long long *ai) {
  * One warm-started static solve of the live estimator (estimator.Estimator.step, quasi-
  * static) in one call: a copy of the input buffer inp (solvers._static_inputs' template)
  * gets the torque terms of the inputs u (model.input_loads), the history (slip, relax)
- * and the Maxwell factor of a step of dt [s] (solvers.relax_factor; infinite or NaN:
+ * and the Maxwell factor of a step of dt [s] (solvers.relax_factor; infinite:
  * relaxed); Newton starts from q_last + s (q_last - q_prev) (the same for lam; s = 0: from
  * q_last, the *_prev may be None); when it converges, finish and the estimate follow.
  *   loads_i: NM, T, moment input columns (NM), thickening input columns (T)
@@ -1128,7 +1128,7 @@ static PyObject *py_warm_step(PyObject *self, PyObject *args) {
         const double *tau = ld + NM + U;
         double fac[U > 0 ? U : 1];
         for (long u = 0; u < U; u++)
-            fac[u] = isfinite(dt) ? 1.0 / (1.0 + dt / tau[u]) : 0.0;
+            fac[u] = isinf(dt) ? 0.0 : 1.0 / (1.0 + dt / tau[u]);
         Steps st;
         memset(&st, 0, sizeof(st));
         st.NM = NM;

@@ -178,14 +178,12 @@ def warm_solve(
         return None
     base, template = hit
     try:
-        w, _ = warm_step(
+        w = warm_step(
             model, template, u, history.slip, history.relax, math.inf if dt is None else dt,
             (start.q, start.lam), None if prev is None or s == 0.0 else (prev.q, prev.lam), s,
             1e-10, 60, MAX_STEP_M,
         )  # fmt: skip
-    except (ValueError, BufferError):  # an array the kernel cannot read in place
-        return None
-    if w is None:
+    except (ValueError, BufferError, SolverError):  # not in place, or Newton failed
         return None
     fin, o, o_tau = w.finished, w.thickening_at, w.moment_at
     prep = Prepared(
@@ -198,10 +196,7 @@ def warm_solve(
         w.q, w.lam, History(fin.slip, fin.relax), w.forces, w.iterations, w.residual, u,
         None, prep, fin,
     )  # fmt: skip
-    est = Estimate(
-        w.translation, w.rotation, w.site_position, w.normal_force, w.tangential_force,
-        fin.pressure, fin.state, fin.strap_tension, w.peak_pressure,
-    )  # fmt: skip
+    est = estimate(model, eq)
     return eq, est
 
 

@@ -199,6 +199,9 @@ class Finished:
     translation: FloatArray  # (A, d) [m]
     rotation: FloatArray  # (A,) about z in 2D, (A, 3) rotation vectors in 3D [rad]
     strap_tension: FloatArray  # (straps,) [N]
+    # where warm_step wrote them: the rest of outputs.Estimate (translation and rotation
+    # (A, 3), site positions (U, 3), normal and tangential force (U,), peak pressure)
+    padded: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float] | None = None
 
 
 def newton_finished(
@@ -223,60 +226,6 @@ def input_template(model: Model, prep: Prepared) -> tuple[FloatArray, FloatArray
     return inp, _bone_row(prep)
 
 
-def static_solve(
-    model: Model,
-    prep: Prepared,
-    template: tuple[FloatArray, FloatArray],
-    q: FloatArray,
-    lam: FloatArray,
-    slip: FloatArray,
-    relax: FloatArray,
-    factor: FloatArray,
-    tol: float,
-    max_iter: int,
-    max_step: float,
-) -> tuple[FloatArray, FloatArray, Forces, int, float, Finished]:
-    """:func:`newton_finished` from ``template``, the input buffer and bone poses of
-    :func:`input_template` (at any ``prep`` of the same non-torque inputs): a copy of the
-    buffer gets ``prep``'s torque-driven terms, the history and the Maxwell factor; the
-    same solve and outputs, without building the buffer again."""
-    assert _c is not None
-    lay = layout(model, max_step)
-    N, U, S, kd = lay.N, lay.U, lay.S, model.dim - 1
-    inp = template[0].copy()
-    o = (2 * model.dim + model.dim * kd) * U  # thickening, slip, relax, factor
-    inp[o : o + U] = prep.thickening
-    inp[o + U : o + (1 + kd) * U] = slip.ravel()
-    inp[o + (1 + kd) * U : o + (2 + kd) * U] = relax
-    inp[o + (2 + kd) * U : o + (3 + kd) * U] = factor
-    o_tau = o + (3 + kd) * U + 3 * S + model.dim * len(model.force_node)
-    inp[o_tau : o_tau + len(prep.moment_tau)] = prep.moment_tau
-    q = np.array(q, dtype=float)
-    lam = np.array(lam, dtype=float)
-    ns = (2 + 3 * kd) * U
-    o_site = N + 2 * N * N
-    out = np.empty(o_site + ns + S)
-    status, it, rmax = _c.newton(
-        lay.ints,
-        lay.stat,
-        inp,
-        q,
-        lam,
-        out[:N],
-        out[N : N + N * N].reshape(N, N),
-        out[N + N * N : o_site].reshape(N, N),
-        out[o_site : o_site + ns],
-        out[o_site + ns :],
-        tol,
-        max_iter,
-    )
-    if status != 0:
-        raise SolverError(_FAILED[status].format(max_iter=max_iter, rmax=rmax))
-    forces = _forces(out, N, U, kd, False)
-    fin = _finish(model, lay, template[1], inp, out[o_site:], q)
-    return (q, lam, forces, int(it), float(rmax), fin)
-
-
 @dataclass(frozen=True)
 class Warm:
     """What :func:`warm_step` wrote: views of its one buffer."""
@@ -285,13 +234,7 @@ class Warm:
     q: FloatArray  # (N,) [m]
     lam: FloatArray  # (m,) [N]
     forces: Forces  # at q (C not written)
-    finished: Finished
-    translation: FloatArray  # (A, 3) [m], 2D padded with z = 0
-    rotation: FloatArray  # (A, 3) [rad], 2D: (0, 0, angle)
-    site_position: FloatArray  # (U, 3) [m], 2D padded with z = 0
-    normal_force: FloatArray  # (U,) [N]
-    tangential_force: FloatArray  # (U,) along the first tangent [N]
-    peak_pressure: float  # [Pa]
+    finished: Finished  # with its padded outputs
     iterations: int
     residual: float  # max |Q + J^T lambda| [N]
     thickening_at: int  # where inp holds the thickening (U,) [m]
@@ -370,15 +313,16 @@ def warm_step(
     tol: float,
     max_iter: int,
     max_step: float,
-) -> tuple[Warm | None, int]:
-    """:func:`static_solve` and the outputs of ``outputs.estimate`` in one call into C,
-    for the live estimator's warm start: the inputs ``u`` (n_inputs,) differ from those of
-    ``template`` (:func:`input_template`) only in their torque-driven terms; the history
-    ``slip`` (U, d - 1), ``relax`` (U,) [m] and a quasi-static step of ``dt`` [s]
-    (infinite: relaxed, as ``solvers.relax_factor``); Newton starts from ``last`` (q, lam) moved by
-    ``s`` times the step from ``prev`` (None: ``s`` is 0). The same numbers as
-    :func:`static_solve` followed by ``outputs.estimate``. (None, status) unless it
-    converged (the C Newton's status, as :data:`_FAILED`), then (the outputs, 0)."""
+) -> Warm:
+    """A static solve and the outputs of ``outputs.estimate`` in one call into C: the
+    inputs ``u`` (n_inputs,) differ from those of ``template`` (:func:`input_template`)
+    only in their torque-driven terms, which the kernel writes into a copy of it with the
+    history ``slip`` (U, d - 1), ``relax`` (U,) [m] and the Maxwell factor of a step of
+    ``dt`` [s] (infinite: relaxed, as ``solvers.relax_factor``); Newton starts from
+    ``last`` (q, lam) moved ``s`` times along the step from ``prev`` (None: ``s`` is 0).
+    The same numbers as :func:`newton_finished` from ``prepare(model, u)`` followed by
+    ``outputs.estimate`` (its :attr:`Finished.padded`); :class:`SolverError` in the
+    reference Newton's words unless it converged."""
     assert _c is not None
     p = _warm_plan(model, max_step, len(template[0]))
     buf = np.empty(p.size)
@@ -388,25 +332,27 @@ def warm_step(
         slip, relax, dt, last[0], last[1], qp, lp, s, tol, max_iter, buf,
     )  # fmt: skip
     if status != 0:
-        return None, int(status)
+        raise SolverError(_FAILED[status].format(max_iter=max_iter, rmax=rmax))
     N, U, A, e, n_inp, o_out, o_fin = p.N, p.U, p.A, p.o_est, p.n_inp, p.o_out, p.o_fin
-    return Warm(
-        buf[:n_inp],
-        buf[n_inp : n_inp + N],
-        buf[n_inp + N : o_out],
-        _forces(buf[o_out:o_fin], N, U, model.dim - 1, False),
-        _finished(model, buf[o_fin:e]),
+    padded = (
         buf[e : e + 3 * A].reshape(A, 3),
         buf[e + 3 * A : e + 6 * A].reshape(A, 3),
         buf[e + 6 * A : e + 6 * A + 3 * U].reshape(U, 3),
         buf[e + 6 * A + 3 * U : e + 6 * A + 4 * U],
         buf[e + 6 * A + 4 * U : e + 6 * A + 5 * U],
         float(buf[-1]),
+    )
+    return Warm(
+        buf[:n_inp],
+        buf[n_inp : n_inp + N],
+        buf[n_inp + N : o_out],
+        _forces(buf[o_out:o_fin], N, U, model.dim - 1, False),
+        _finished(model, buf[o_fin:e], padded),
         int(it),
         float(rmax),
         p.o_thick,
         p.o_tau,
-    ), 0
+    )
 
 
 def _finish(
@@ -421,8 +367,8 @@ def _finish(
     return _finished(model, out)
 
 
-def _finished(model: Model, out: FloatArray) -> Finished:
-    """:class:`Finished` viewing one row of ``finish``'s outputs."""
+def _finished(model: Model, out: FloatArray, padded: Any = None) -> Finished:
+    """:class:`Finished` viewing one row of ``finish``'s outputs (``padded``: its field)."""
     U, A, d = model.n_sites, len(model.attachment_names), model.dim
     o = (d - 1) * U  # slip (U, d - 1), then relax, state, pressure, translation, rotation
     nr = A if d == 2 else 3 * A
@@ -436,6 +382,7 @@ def _finished(model: Model, out: FloatArray) -> Finished:
             (A,) if d == 2 else (A, 3)
         ),
         strap_tension=out[o + 3 * U + d * A + nr :],
+        padded=padded,
     )
 
 

@@ -71,6 +71,9 @@ def estimate(model: Model, eq: Equilibrium) -> Estimate:
     P = eq.q.reshape(-1, model.dim)
     f = eq.forces
     fin = eq.finished
+    if fin is not None and fin.padded is not None:  # all of it, with the solve (warm_step)
+        trans, rot, pos, fn, ft, peak = fin.padded
+        return Estimate(trans, rot, pos, fn, ft, fin.pressure, fin.state, fin.strap_tension, peak)
     if fin is not None:  # the compiled kernel computed these with the solve (kernel.finish)
         if model.dim == 2:
             n_att = len(fin.rotation)

@@ -30,7 +30,7 @@ from .kernel import forces as kernel_forces
 from .kernel import input_template
 from .kernel import newton as kernel_newton
 from .kernel import newton_finished as kernel_newton_finished
-from .kernel import static_solve as kernel_static_solve
+from .kernel import warm_step as kernel_warm_step
 from .model import (
     Forces,
     Model,
@@ -347,12 +347,19 @@ def solve_steady(
         prep, template = _static_inputs(model, u)
         q0 = guess.q if guess is not None else model.q_ref
         lam0 = guess.lam if guess is not None else np.zeros(len(model.con_len))
-        args = (hist.slip, hist.relax, factor, tol, max_iter, MAX_STEP_M)
+        u_, slip, relax, q_, lam_ = (
+            np.ascontiguousarray(a, dtype=float) for a in (prep.u, hist.slip, hist.relax, q0, lam0)
+        )
         try:
-            q, lam, f, it, rmax, out = kernel_static_solve(model, prep, template, q0, lam0, *args)
+            w = kernel_warm_step(
+                model, template, u_, slip, relax, math.inf if dt is None else dt, (q_, lam_),
+                None, 0.0, tol, max_iter, MAX_STEP_M,
+            )  # fmt: skip
+            out = w.finished
             return Equilibrium(
-                q, lam, History(out.slip, out.relax), f, it, rmax, prep.u, None, prep, out
-            )
+                w.q, w.lam, History(out.slip, out.relax), w.forces, w.iterations, w.residual,
+                prep.u, None, prep, out,
+            )  # fmt: skip
         except SolverError as first:
             if not fallbacks:
                 raise
