@@ -171,6 +171,9 @@ def run_one(
         return float(np.median(a)), float(np.percentile(a, 99)), skipped, n, cpu / n
     finally:
         ex.shutdown()
+        # the spin thread out of the executor before the node goes: destroying it while
+        # a DDS listener is still being served can spin forever in Fast DDS
+        th.join(timeout=10)
         node.destroy_node()
         rclpy.try_shutdown()
         proc.send_signal(signal.SIGINT)
