@@ -10,10 +10,19 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
+from .backend import Backend
 from .errors import SolverError
-from .model import Model
+from .kernel import warm_step
+from .model import Model, Prepared
 from .outputs import Estimate, estimate
-from .solvers import Equilibrium, History, implicit_step, solve_steady
+from .solvers import (
+    MAX_STEP_M,
+    Equilibrium,
+    History,
+    implicit_step,
+    solve_steady,
+    static_template,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -63,14 +72,8 @@ class Estimator:
         controller change smoothly, so Newton then needs one iteration less)."""
         last, prev = self._last, self._prev
         assert last is not None
-        if prev is None:
-            return last
-        du = last.u - prev.u
-        nrm = float(du @ du)
-        if nrm == 0.0:
-            return last
-        s = min(2.0, max(0.0, float((u - last.u) @ du) / nrm))
-        if s == 0.0:
+        s = self._scale(u)
+        if s == 0.0 or prev is None:
             return last
         # a guess: only its q and lam are read (and no outputs at last.q are its outputs);
         # built directly, dataclasses.replace costs more than the extrapolation
@@ -83,6 +86,28 @@ class Estimator:
             last.residual,
             last.u,
         )
+
+    def _scale(self, u: FloatArray) -> float:
+        """How far along the last step :meth:`_predicted` moves the last solution (0: not)."""
+        last, prev = self._last, self._prev
+        if last is None or prev is None:
+            return 0.0
+        du = last.u - prev.u
+        nrm = float(du @ du)
+        if nrm == 0.0:
+            return 0.0
+        return min(2.0, max(0.0, float((u - last.u) @ du) / nrm))
+
+    def _warm(self, u: FloatArray, dt: float | None) -> tuple[Equilibrium, Estimate] | None:
+        """The quasi-static step from :meth:`_predicted`'s start in one kernel call
+        (:func:`warm_solve`); None where that does not apply or Newton did not converge
+        from that start (the caller then takes the full path: the same start, then its
+        fall-backs)."""
+        last = self._last
+        assert last is not None
+        s = self._scale(u)
+        prev = None if s == 0.0 else self._prev
+        return warm_solve(self.model, u, last, last.history, dt, s, prev)
 
     @property
     def last(self) -> Equilibrium | None:
@@ -99,6 +124,11 @@ class Estimator:
             if self.mode is Mode.DYNAMIC:
                 eq.v = np.zeros_like(eq.q)
         elif self.mode is Mode.QUASI_STATIC:
+            fast = self._warm(np.asarray(u, dtype=float), dt if dt else None)
+            if fast is not None:
+                self._prev, self._last = self._last, fast[0]
+                self._t = t
+                return Step(t, fast[1], fast[0])
             guess = self._predicted(u)
             try:
                 eq = solve_steady(
@@ -124,6 +154,50 @@ class Estimator:
         self._prev, self._last = self._last, eq
         self._t = t
         return Step(t, estimate(self.model, eq), eq)
+
+
+def warm_solve(
+    model: Model,
+    u: FloatArray,
+    start: Equilibrium,
+    history: History,
+    dt: float | None,
+    s: float = 0.0,
+    prev: Equilibrium | None = None,
+) -> tuple[Equilibrium, Estimate] | None:
+    """``solve_steady(model, u, guess, history, dt, fallbacks=False)`` and its
+    ``outputs.estimate`` in one call into the compiled kernel (:func:`kernel.warm_step`),
+    the same numbers: ``guess`` is ``start`` moved ``s`` times along the step from
+    ``prev`` (as :meth:`Estimator._predicted`). None where it does not apply (not the
+    compiled backend, or ``u`` (n_inputs,) float64 differs from the model's last static
+    solve in more than its torque-driven columns) or where Newton did not converge."""
+    if model.backend is not Backend.COMPILED:
+        return None
+    hit = static_template(model, u)
+    if hit is None:
+        return None
+    base, template = hit
+    try:
+        w = warm_step(
+            model, template, u, history.slip, history.relax, math.inf if dt is None else dt,
+            (start.q, start.lam), None if prev is None or s == 0.0 else (prev.q, prev.lam), s,
+            1e-10, 60, MAX_STEP_M,
+        )  # fmt: skip
+    except (ValueError, BufferError, SolverError):  # not in place, or Newton failed
+        return None
+    fin, o, o_tau = w.finished, w.thickening_at, w.moment_at
+    prep = Prepared(
+        u, base.bone_R, base.bone_o, base.anchor, base.normal, base.tangent,
+        w.inp[o : o + model.n_sites], base.seg_pretension,
+        w.inp[o_tau : o_tau + len(base.moment_tau)], base.seg_fastened, base.seg_k,
+        base.force_vec,
+    )  # fmt: skip
+    eq = Equilibrium(
+        w.q, w.lam, History(fin.slip, fin.relax), w.forces, w.iterations, w.residual, u,
+        None, prep, fin,
+    )  # fmt: skip
+    est = estimate(model, eq)
+    return eq, est
 
 
 def run(

@@ -199,6 +199,9 @@ class Finished:
     translation: FloatArray  # (A, d) [m]
     rotation: FloatArray  # (A,) about z in 2D, (A, 3) rotation vectors in 3D [rad]
     strap_tension: FloatArray  # (straps,) [N]
+    # where warm_step wrote them: the rest of outputs.Estimate (translation and rotation
+    # (A, 3), site positions (U, 3), normal and tangential force (U,), peak pressure)
+    padded: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float] | None = None
 
 
 def newton_finished(
@@ -223,58 +226,133 @@ def input_template(model: Model, prep: Prepared) -> tuple[FloatArray, FloatArray
     return inp, _bone_row(prep)
 
 
-def static_solve(
+@dataclass(frozen=True)
+class Warm:
+    """What :func:`warm_step` wrote: views of its one buffer."""
+
+    inp: FloatArray  # the solve's input buffer (the layout above)
+    q: FloatArray  # (N,) [m]
+    lam: FloatArray  # (m,) [N]
+    forces: Forces  # at q (C not written)
+    finished: Finished  # with its padded outputs
+    iterations: int
+    residual: float  # max |Q + J^T lambda| [N]
+    thickening_at: int  # where inp holds the thickening (U,) [m]
+    moment_at: int  # and the signed moments (entries,) [N m]
+
+
+@dataclass(frozen=True)
+class _WarmPlan:
+    """Per model: :func:`warm_step`'s layouts and where its buffer's parts start."""
+
+    ints: NDArray[np.int64]
+    stat: FloatArray
+    aints: NDArray[np.int64]
+    astat: FloatArray
+    loads_i: NDArray[np.int64]
+    loads_d: FloatArray
+    N: int
+    U: int
+    A: int
+    n_inp: int
+    o_out: int
+    o_fin: int
+    o_est: int
+    size: int
+    o_thick: int
+    o_tau: int
+
+
+def _warm_plan(model: Model, max_step: float, n_inp: int) -> _WarmPlan:
+    key = b'kernel_warm_plan'
+    hit: Any = model.cache.get(key)
+    if hit is not None and hit[0] == (max_step, n_inp):
+        return hit[1]  # type: ignore[no-any-return]
+    lay = layout(model, max_step)
+    aints, astat = _attachment_layout(model)
+    loads_i, loads_d = _warm_loads(model)
+    N, U, S, m, d = lay.N, lay.U, lay.S, lay.m, model.dim
+    A, kd = len(model.attachment_names), d - 1
+    o_out = n_inp + N + m
+    o_fin = o_out + N + 2 * N * N + (2 + 3 * kd) * U + S
+    o_est = o_fin + finish_len(model)
+    o_thick = (2 * d + d * kd) * U
+    o_tau = o_thick + (3 + kd) * U + 3 * S + d * len(model.force_node)
+    plan = _WarmPlan(
+        lay.ints, lay.stat, aints, astat, loads_i, loads_d, N, U, A, n_inp, o_out, o_fin,
+        o_est, o_est + 6 * A + 5 * U + 1, o_thick, o_tau,
+    )  # fmt: skip
+    model.cache[key] = ((max_step, n_inp), plan)  # type: ignore[assignment]
+    return plan
+
+
+def _warm_loads(model: Model) -> tuple[NDArray[np.int64], FloatArray]:
+    """``warm_step``'s loads_i and loads_d: how the inputs enter as torque terms
+    (:func:`model.input_loads`), and the Maxwell time constants."""
+    hit: Any = model.cache.get(b'kernel_warm_loads')
+    if hit is not None:
+        return hit  # type: ignore[no-any-return]
+    mi, ti = model.moment_input.tolist(), model.thickening_inputs.tolist()
+    ints = np.array([len(mi), len(ti), *mi, *ti], dtype=np.int64)
+    dbl = np.concatenate([model.moment_sign, model.thicken_gain, model.tau]).astype(float)
+    out = (ints, dbl)
+    model.cache[b'kernel_warm_loads'] = out  # type: ignore[assignment]
+    return out
+
+
+def warm_step(
     model: Model,
-    prep: Prepared,
     template: tuple[FloatArray, FloatArray],
-    q: FloatArray,
-    lam: FloatArray,
+    u: FloatArray,
     slip: FloatArray,
     relax: FloatArray,
-    factor: FloatArray,
+    dt: float,
+    last: tuple[FloatArray, FloatArray],
+    prev: tuple[FloatArray, FloatArray] | None,
+    s: float,
     tol: float,
     max_iter: int,
     max_step: float,
-) -> tuple[FloatArray, FloatArray, Forces, int, float, Finished]:
-    """:func:`newton_finished` from ``template``, the input buffer and bone poses of
-    :func:`input_template` (at any ``prep`` of the same non-torque inputs): a copy of the
-    buffer gets ``prep``'s torque-driven terms, the history and the Maxwell factor; the
-    same solve and outputs, without building the buffer again."""
+) -> Warm:
+    """A static solve and the outputs of ``outputs.estimate`` in one call into C: the
+    inputs ``u`` (n_inputs,) differ from those of ``template`` (:func:`input_template`)
+    only in their torque-driven terms, which the kernel writes into a copy of it with the
+    history ``slip`` (U, d - 1), ``relax`` (U,) [m] and the Maxwell factor of a step of
+    ``dt`` [s] (infinite: relaxed, as ``solvers.relax_factor``); Newton starts from
+    ``last`` (q, lam) moved ``s`` times along the step from ``prev`` (None: ``s`` is 0).
+    The same numbers as :func:`newton_finished` from ``prepare(model, u)`` followed by
+    ``outputs.estimate`` (its :attr:`Finished.padded`); :class:`SolverError` in the
+    reference Newton's words unless it converged."""
     assert _c is not None
-    lay = layout(model, max_step)
-    N, U, S, kd = lay.N, lay.U, lay.S, model.dim - 1
-    inp = template[0].copy()
-    o = (2 * model.dim + model.dim * kd) * U  # thickening, slip, relax, factor
-    inp[o : o + U] = prep.thickening
-    inp[o + U : o + (1 + kd) * U] = slip.ravel()
-    inp[o + (1 + kd) * U : o + (2 + kd) * U] = relax
-    inp[o + (2 + kd) * U : o + (3 + kd) * U] = factor
-    o_tau = o + (3 + kd) * U + 3 * S + model.dim * len(model.force_node)
-    inp[o_tau : o_tau + len(prep.moment_tau)] = prep.moment_tau
-    q = np.array(q, dtype=float)
-    lam = np.array(lam, dtype=float)
-    ns = (2 + 3 * kd) * U
-    o_site = N + 2 * N * N
-    out = np.empty(o_site + ns + S)
-    status, it, rmax = _c.newton(
-        lay.ints,
-        lay.stat,
-        inp,
-        q,
-        lam,
-        out[:N],
-        out[N : N + N * N].reshape(N, N),
-        out[N + N * N : o_site].reshape(N, N),
-        out[o_site : o_site + ns],
-        out[o_site + ns :],
-        tol,
-        max_iter,
-    )
+    p = _warm_plan(model, max_step, len(template[0]))
+    buf = np.empty(p.size)
+    qp, lp = (None, None) if prev is None else prev
+    status, it, rmax = _c.warm_step(
+        p.ints, p.stat, template[0], p.aints, p.astat, template[1], p.loads_i, p.loads_d, u,
+        slip, relax, dt, last[0], last[1], qp, lp, s, tol, max_iter, buf,
+    )  # fmt: skip
     if status != 0:
         raise SolverError(_FAILED[status].format(max_iter=max_iter, rmax=rmax))
-    forces = _forces(out, N, U, kd, False)
-    fin = _finish(model, lay, template[1], inp, out[o_site:], q)
-    return (q, lam, forces, int(it), float(rmax), fin)
+    N, U, A, e, n_inp, o_out, o_fin = p.N, p.U, p.A, p.o_est, p.n_inp, p.o_out, p.o_fin
+    padded = (
+        buf[e : e + 3 * A].reshape(A, 3),
+        buf[e + 3 * A : e + 6 * A].reshape(A, 3),
+        buf[e + 6 * A : e + 6 * A + 3 * U].reshape(U, 3),
+        buf[e + 6 * A + 3 * U : e + 6 * A + 4 * U],
+        buf[e + 6 * A + 4 * U : e + 6 * A + 5 * U],
+        float(buf[-1]),
+    )
+    return Warm(
+        buf[:n_inp],
+        buf[n_inp : n_inp + N],
+        buf[n_inp + N : o_out],
+        _forces(buf[o_out:o_fin], N, U, model.dim - 1, False),
+        _finished(model, buf[o_fin:e], padded),
+        int(it),
+        float(rmax),
+        p.o_thick,
+        p.o_tau,
+    )
 
 
 def _finish(
@@ -284,9 +362,14 @@ def _finish(
     history and the outputs."""
     assert _c is not None
     aints, astat = _attachment_layout(model)
-    U, A, d = lay.U, len(model.attachment_names), model.dim
     out = np.empty(finish_len(model))
     _c.finish(lay.ints, lay.stat, inp, tail, q, aints, astat, bone, out)
+    return _finished(model, out)
+
+
+def _finished(model: Model, out: FloatArray, padded: Any = None) -> Finished:
+    """:class:`Finished` viewing one row of ``finish``'s outputs (``padded``: its field)."""
+    U, A, d = model.n_sites, len(model.attachment_names), model.dim
     o = (d - 1) * U  # slip (U, d - 1), then relax, state, pressure, translation, rotation
     nr = A if d == 2 else 3 * A
     return Finished(
@@ -299,6 +382,7 @@ def _finish(
             (A,) if d == 2 else (A, 3)
         ),
         strap_tension=out[o + 3 * U + d * A + nr :],
+        padded=padded,
     )
 
 
