@@ -141,18 +141,18 @@ def build_report(
     for e in res.selected:
         ident = {k.split('.', 1)[1]: v for k, v in fr.items() if k.startswith(e + '.')}
         by_creep = bool(creep) and e == res.selected[-1]
-        ci = {p: v['ci95'] for p, v in ident.items() if 'ci95' in v}
+        if by_creep:  # named from the holds' creep: the intervals are the creep fit's
+            ci = creep['creep_fit_ci95']
+            unknown = [p for p in ident if p not in ci]
+        else:
+            ci = {p: v['ci95'] for p, v in ident.items() if 'ci95' in v}
+            unknown = [p for p, v in ident.items() if not v['identifiable']]
         sel.append(
             {
                 'effect': e,
                 'params': final.effect_params(e),
-                # named from the holds' creep: its parameters' intervals are the creep fit's
-                'ci95': creep['creep_fit_ci95'] if by_creep else ci,
-                'unidentifiable': [
-                    p
-                    for p, v in ident.items()
-                    if (p not in creep['creep_fit_ci95'] if by_creep else not v['identifiable'])
-                ],
+                'ci95': ci,
+                'unidentifiable': unknown,
                 'explanation': catalogue.EXPLANATIONS[e],
                 'named_by': 'creep' if by_creep else 'rule',
             }
