@@ -62,7 +62,7 @@ P_MEMORY = 1e-3
 #: the controller settling, not relaxation
 CREEP_FROM_S = 0.1
 #: one-sided z of the creep in the step's direction beyond the model's that names
-#: relaxation (set on suites 10900, 12100 and 12500, before the held-out suites)
+#: relaxation (set on the suites of seeds 11000, 12100 and 12600, before the held-out ones)
 CREEP_Z = 4.0
 #: the creep the fitted relaxation leaves where it was found, |z|, for the name to stand
 #: (and it makes none beyond CREEP_Z in another channel)
