@@ -21,10 +21,12 @@ nice -n 10 "$BIN/mypy" src/phrii_sim_node/phrii_sim_node src/phrii_indentation/p
   >"$MYPY_OUT" 2>&1 &
 MYPY_PID=$!
 echo '== pytest'
-# both cores (pytest-xdist; each worker on a ROS domain of its own, test/conftest.py);
-# tests of one module share a worker, so a module's fixtures are built once
+# one worker more than cores (pytest-xdist; each worker on a ROS domain of its own,
+# test/conftest.py): the DDS and replay tests wait in real time, and a third worker on 2
+# cores runs the suite in 192 s against 220 s with two. Tests of one module share a
+# worker, so a module's fixtures are built once
 status=0
-"$BIN/python" -m pytest -q -n auto --dist loadscope "$@" || status=$?
+"$BIN/python" -m pytest -q -n "$(($(nproc) + 1))" --dist loadscope "$@" || status=$?
 echo '== mypy (strict on the ROS-free cores)'
 mypy_status=0
 wait "$MYPY_PID" || mypy_status=$?

@@ -19,11 +19,11 @@ CONTRACTS = SHARED / 'contracts'
 VENV = Path(sys.prefix)
 
 # One ROS domain per test run (pid-derived, 1..100) and per pytest-xdist worker (gw0,
-# gw1, ... offset by 100), loopback-only discovery, so parallel runs and workers on this
-# machine never see each other's nodes.
+# gw1, gw2 offset by 77, within Fast DDS's 0..232), loopback-only discovery, so parallel
+# runs and workers on this machine never see each other's nodes.
 _BASE = int(os.environ.get('PHRII_TEST_DOMAIN_ID') or 1 + os.getpid() % 100)
 _WORKER = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
-_DOMAIN = str(1 + (_BASE - 1 + 100 * int(_WORKER[2:] or 0)) % 200)
+_DOMAIN = str(1 + (_BASE - 1 + 77 * int(_WORKER[2:] or 0)) % 231)
 ROS_ENV = {
     'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
     'ROS_DOMAIN_ID': _DOMAIN,
