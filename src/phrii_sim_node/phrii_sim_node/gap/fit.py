@@ -54,6 +54,11 @@ class Param:
     def from_x(self, x: float) -> float:
         return math.exp(x) if self.log else x
 
+    def at_bound(self, x: float) -> bool:
+        """Whether ``x`` (transformed) sits at a search bound: within 0.1% of the range."""
+        lo, hi = self.to_x(self.lower), self.to_x(self.upper)
+        return min(abs(x - lo), abs(hi - x)) < 1e-3 * (hi - lo)
+
 
 @dataclass
 class Session:
@@ -405,7 +410,7 @@ def param_report(f: Fit) -> dict[str, dict[str, Any]]:
         x = float(f.x[j])
         sd = float(math.sqrt(cov[j, j])) if np.isfinite(cov[j, j]) and cov[j, j] >= 0 else math.inf
         span = prm.to_x(prm.upper) - prm.to_x(prm.lower)
-        at_bound = min(abs(x - prm.to_x(prm.lower)), abs(prm.to_x(prm.upper) - x)) < 1e-3 * span
+        at_bound = prm.at_bound(x)
         identifiable = bool(math.isfinite(sd) and 1.96 * sd < 0.25 * span)
         entry: dict[str, Any] = {
             'value': prm.from_x(x),

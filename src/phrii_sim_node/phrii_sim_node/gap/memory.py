@@ -33,7 +33,6 @@ the report says so.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -46,7 +45,7 @@ from scipy.special import chdtrc
 from ..core.network import Network
 from . import catalogue
 from .data import Points
-from .fit import PENALTY, Fit, Objective, Param, Session, calibrate, effect_params, finish
+from .fit import PENALTY, Fit, Objective, Session, calibrate, effect_params, finish
 from .workflow import Result, Round
 
 FloatArray = NDArray[np.float64]
@@ -260,11 +259,7 @@ def fit_creep(
 
     lo = np.array([p.to_x(p.lower) for p in extra])
     hi = np.array([p.to_x(p.upper) for p in extra])
-    grid = catalogue.STARTS[CREEP_EFFECT]
-    starts = [
-        np.array([p.to_x(dict(zip(grid, combo, strict=True))[p.path]) for p in extra])
-        for combo in itertools.product(*grid.values())
-    ]
+    starts = [np.array([p.to_x(c[p.path]) for p in extra]) for c in catalogue.starts(CREEP_EFFECT)]
     scored = [(float(np.sum(creep_of(x0) ** 2)), i) for i, x0 in enumerate(starts)]
     best, i0 = min(scored)
     if best >= PENALTY**2:
@@ -284,11 +279,6 @@ def fit_creep(
         sd = np.full(len(extra), math.inf)
     fitted = finish(obj, np.r_[current.x, res.x])
     return None if fitted.failed else (fitted, np.asarray(res.x), sd)
-
-
-def _at_bound(p: Param, x: float) -> bool:
-    lo, hi = p.to_x(p.lower), p.to_x(p.upper)
-    return min(x - lo, hi - x) < 1e-3 * (hi - lo)
 
 
 def memory_route(net: Network, sessions: list[Session], res: Result) -> Result:
@@ -315,7 +305,7 @@ def memory_route(net: Network, sessions: list[Session], res: Result) -> Result:
     f, x, sd = got
     z1, _ = creep_z(points, f.pred)
     extra = effect_params(CREEP_EFFECT)
-    bound = [p.path for p, v in zip(extra, x, strict=True) if _at_bound(p, float(v))]
+    bound = [p.path for p, v in zip(extra, x, strict=True) if p.at_bound(float(v))]
     info.update(
         {
             'creep_z_after': [float(v) for v in z1],
