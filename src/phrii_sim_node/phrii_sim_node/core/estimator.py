@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from .backend import Backend
 from .errors import SolverError
 from .kernel import warm_step
-from .model import Model, Prepared
+from .model import Model
 from .outputs import Estimate, estimate
 from .solvers import (
     MAX_STEP_M,
@@ -22,6 +22,7 @@ from .solvers import (
     implicit_step,
     solve_steady,
     static_template,
+    torqued,
 )
 
 FloatArray = NDArray[np.float64]
@@ -186,12 +187,8 @@ def warm_solve(
     except (ValueError, BufferError, SolverError):  # not in place, or Newton failed
         return None
     fin, o, o_tau = w.finished, w.thickening_at, w.moment_at
-    prep = Prepared(
-        u, base.bone_R, base.bone_o, base.anchor, base.normal, base.tangent,
-        w.inp[o : o + model.n_sites], base.seg_pretension,
-        w.inp[o_tau : o_tau + len(base.moment_tau)], base.seg_fastened, base.seg_k,
-        base.force_vec,
-    )  # fmt: skip
+    thickening, tau = w.inp[o : o + model.n_sites], w.inp[o_tau : o_tau + len(base.moment_tau)]
+    prep = torqued(base, u, thickening, tau)
     eq = Equilibrium(
         w.q, w.lam, History(fin.slip, fin.relax), w.forces, w.iterations, w.residual, u,
         None, prep, fin,

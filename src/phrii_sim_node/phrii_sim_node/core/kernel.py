@@ -50,6 +50,7 @@ from .model import (
     Forces,
     Model,
     Prepared,
+    cached,
     reference_in_bone,
 )
 
@@ -289,15 +290,14 @@ def _warm_plan(model: Model, max_step: float, n_inp: int) -> _WarmPlan:
 def _warm_loads(model: Model) -> tuple[NDArray[np.int64], FloatArray]:
     """``warm_step``'s loads_i and loads_d: how the inputs enter as torque terms
     (:func:`model.input_loads`), and the Maxwell time constants."""
-    hit: Any = model.cache.get(b'kernel_warm_loads')
-    if hit is not None:
-        return hit  # type: ignore[no-any-return]
-    mi, ti = model.moment_input.tolist(), model.thickening_inputs.tolist()
-    ints = np.array([len(mi), len(ti), *mi, *ti], dtype=np.int64)
-    dbl = np.concatenate([model.moment_sign, model.thicken_gain, model.tau]).astype(float)
-    out = (ints, dbl)
-    model.cache[b'kernel_warm_loads'] = out  # type: ignore[assignment]
-    return out
+
+    def build() -> tuple[NDArray[np.int64], FloatArray]:
+        mi, ti = model.moment_input.tolist(), model.thickening_inputs.tolist()
+        ints = np.array([len(mi), len(ti), *mi, *ti], dtype=np.int64)
+        dbl = np.concatenate([model.moment_sign, model.thicken_gain, model.tau])
+        return ints, dbl.astype(float)
+
+    return cached(model, b'kernel_warm_loads', build)
 
 
 def warm_step(

@@ -286,6 +286,28 @@ def static_template(
     return _static_hit(model, u)[1]
 
 
+def torqued(
+    base: Prepared, u: FloatArray, thickening: FloatArray, moment_tau: FloatArray
+) -> Prepared:
+    """``base`` for inputs ``u`` that differ from its own only in the torque-driven
+    columns: its geometry, fastened lengths and loads, with ``u``'s torque terms (built
+    field by field: ``dataclasses.replace`` costs more, once per live input)."""
+    return Prepared(
+        u,
+        base.bone_R,
+        base.bone_o,
+        base.anchor,
+        base.normal,
+        base.tangent,
+        thickening,
+        base.seg_pretension,
+        moment_tau,
+        base.seg_fastened,
+        base.seg_k,
+        base.force_vec,
+    )
+
+
 def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatArray, FloatArray]]:
     """:func:`prepare` for ``u`` and the kernel's input buffer for it
     (:func:`kernel.input_template`). Inputs that differ from the last ones only in the
@@ -294,23 +316,7 @@ def _static_inputs(model: Model, u: FloatArray) -> tuple[Prepared, tuple[FloatAr
     u = np.asarray(u, dtype=float)
     kb, hit = _static_hit(model, u)
     if hit is not None:
-        base = hit[0]
-        thickening, tau = input_loads(model, u)
-        prep = Prepared(
-            u,
-            base.bone_R,
-            base.bone_o,
-            base.anchor,
-            base.normal,
-            base.tangent,
-            thickening,
-            base.seg_pretension,
-            tau,
-            base.seg_fastened,
-            base.seg_k,
-            base.force_vec,
-        )
-        return prep, hit[1]
+        return torqued(hit[0], u, *input_loads(model, u)), hit[1]
     prep = prepare(model, u)  # validates u
     template = input_template(model, prep)
     model.cache[b'static_inputs'] = (kb, prep, template)  # type: ignore[assignment]
