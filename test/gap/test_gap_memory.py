@@ -73,6 +73,33 @@ def test_creep_z_is_the_signed_creep_over_its_noise() -> None:
     assert z[0] >= CREEP_Z > creep_z([points(LEVELS, creep=SIGMA)], [still.y])[0][0]
 
 
+def test_relaxation_is_fitted_only_where_the_holds_creep() -> None:
+    """Relaxation's fit is skipped (scored at 'off') when no channel's creep beyond the
+    model reaches SCREEN_Z; fitted when one does, or when no hold has a step to tell."""
+    from types import SimpleNamespace
+    from typing import Any
+
+    from phrii_sim_node.gap.workflow import SCREEN_Z, no_creep
+
+    def why(p: Points, pred: Points) -> str | None:
+        s: Any = SimpleNamespace(points=p)
+        f: Any = SimpleNamespace(pred=[pred.y])
+        return no_creep([s], f)
+
+    still = points(LEVELS)
+    assert SCREEN_Z == 2.0
+    # six holds, each creeping c from its window at 0.17 s to its last: z = sqrt(6) c / sqrt(2)
+    assert why(points(LEVELS, creep=1.2 * SIGMA), still) is None  # z 2.08
+    weak = why(points(LEVELS, creep=1.1 * SIGMA), still)  # z 1.91
+    assert weak is not None and 'largest z 1.9 < 2 over 6 holds' in weak
+    said = why(still, still)
+    assert said is not None and said.startswith('not fitted') and 'largest z 0.0' in said
+    # creep against the step's direction is no relaxation
+    assert why(points(LEVELS, creep=-3 * SIGMA), still) is not None
+    flat = points([0.0] * 4)  # holds without a step: the test cannot tell
+    assert why(flat, flat) is None
+
+
 def test_path_memory_is_the_spread_of_holds_at_one_load() -> None:
     # the four holds at 0 N m: the second and third sit 2 mrad off (slip left an offset)
     p = points(LEVELS, offset={2: 0.002, 4: 0.002})
@@ -109,6 +136,8 @@ def test_relaxation_named_from_its_creep_on_another_contact_law(tmp_path: Path) 
     rep = synth_and_run(tmp_path, ['viscoelastic_relaxation'], 12654, extra, 'tiny')
     assert not any(c['qualifies'] for c in rep['candidates'])  # the rule alone: none
     assert named(rep) == ['viscoelastic_relaxation'], rep['memory']
+    # the holds creep, so the rule's round fitted relaxation too
+    assert next(c for c in rep['candidates'] if c['effect'] == 'viscoelastic_relaxation')['fitted']
     sel = rep['selected'][0]
     mem = rep['memory']
     assert sel['named_by'] == 'creep' and mem['named_from_creep']

@@ -161,6 +161,12 @@ def test_mismatched_session_outcome(
         if rep['outcome'] == 'model_form_error':
             mf = rep['model_form_error']
             assert mf['where'] and mf['heldout_rmse'] > 1.0
+        # nothing creeps: relaxation is scored at 'off', the baseline's own chi-square
+        relax = next(c for c in rep['candidates'] if c['effect'] == 'viscoelastic_relaxation')
+        assert max(rep['memory']['creep_z']) < 2.0 and not relax['fitted']
+        assert relax['not_named_because'][0].startswith('not fitted: the holds show no creep')
+        st = relax['chi2_statistics']
+        assert st['chi2'] == pytest.approx(st['base_chi2'], rel=1e-6)
     else:
         # on another subject the hidden effect is named; the baseline misfits, so the share
         # and lead gates applied, and its profile closes on both sides

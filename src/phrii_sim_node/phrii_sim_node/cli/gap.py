@@ -118,15 +118,23 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
         msg = f'--pick {args.pick}: not a catalogue effect ({", ".join(catalogue.names())})'
         raise ConfigError(msg)
     sessions = load_sessions(net, args.measured)
-    res = analyse(
-        net, sessions, Options(jobs=args.jobs, pick=args.pick, sensitivity=not args.no_sensitivity)
+    opts = Options(
+        jobs=args.jobs,
+        pick=args.pick,
+        sensitivity=not args.no_sensitivity,
+        creep_screen=not args.no_creep,
     )
+    res = analyse(net, sessions, opts)
     files: dict[str, str] = {}
     extra: dict[str, Any] = {}
     if subject is not None:
         if not args.no_sensitivity and res.outcome != 'fits' and anat.uncertain:
             extra_an['sensitivity'] = check = anatomy_sensitivity(
-                configured, anat, sessions, res, Options(jobs=args.jobs)
+                configured,
+                anat,
+                sessions,
+                res,
+                Options(jobs=args.jobs, creep_screen=opts.creep_screen),
             )
             # a name that the anatomy's own measurement error undoes is not made
             if not res.picked:
@@ -363,7 +371,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument(
         '--no-creep',
         action='store_true',
-        help='do not name relaxation from the creep during holds after a model-form error',
+        help='do not use the creep during holds: relaxation is then fitted whatever the holds '
+        'show, and not named from its creep after a model-form error',
     )
     r.add_argument(
         '--anatomy',

@@ -46,6 +46,7 @@ from ..core.network import Network
 from . import catalogue
 from .data import Points
 from .fit import PENALTY, Fit, Objective, Session, calibrate, effect_params, finish
+from .holds import CREEP_EFFECT, creep_z, visits
 from .workflow import Result, Round
 
 FloatArray = NDArray[np.float64]
@@ -57,9 +58,6 @@ LOAD_N_M = 0.01
 PRETENSION_N = 0.25
 #: a memory statistic is reported as present below this p-value (the misfit's own level)
 P_MEMORY = 1e-3
-#: creep is measured from this time after the step on: a faster transient is damping or
-#: the controller settling, not relaxation
-CREEP_FROM_S = 0.1
 #: one-sided z of the creep in the step's direction beyond the model's that names
 #: relaxation (set on the suites of seeds 11000, 12100 and 12600, before the held-out ones)
 CREEP_Z = 4.0
@@ -67,7 +65,6 @@ CREEP_Z = 4.0
 #: (and it makes none beyond CREEP_Z in another channel)
 CREEP_EXPLAINED_Z = 2.0
 CREEP_NFEV = 20  # least-squares evaluations of the creep fit
-CREEP_EFFECT = 'viscoelastic_relaxation'
 
 
 @dataclass(frozen=True)
@@ -90,17 +87,6 @@ class Memory:
 
     def as_dict(self) -> dict[str, object]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
-
-
-def visits(p: Points) -> list[list[int]]:
-    """The hold windows of each hold, in time order (a hold: the windows between two
-    events, the load constant)."""
-    start = np.round(p.t - p.since_step, 6)
-    held: dict[float, list[int]] = {}
-    for i in range(p.n):
-        if p.kind[i] == 'hold':
-            held.setdefault(float(start[i]), []).append(i)
-    return [sorted(ix, key=lambda i: p.t[i]) for _, ix in sorted(held.items())]
 
 
 def _load_key(p: Points, i: int) -> tuple[int, int]:
@@ -198,31 +184,6 @@ def statements(diagnosis: list[dict[str, Any]]) -> list[str]:
                 f"{meas} rms, the model's by {model} ({fit}): slip or relaxation is missing"
             )
     return out or ['No memory beyond the noise in the holds: the misfit is in the static response.']
-
-
-def creep_z(points: list[Points], pred: list[FloatArray]) -> tuple[FloatArray, FloatArray]:
-    """Per channel: the one-sided z of the creep beyond the model's in the direction of
-    the step that began the hold, and the holds it is over. Each hold with two windows
-    from :data:`CREEP_FROM_S` on whose step (its first such window against the last window
-    before the hold) exceeds 3 standard errors adds its signed creep (last against first
-    window, measured minus predicted, in noise units); the sum over sqrt(holds) is
-    standard normal when neither creeps."""
-    num, n = np.zeros(3), np.zeros(3)
-    for p, f in zip(points, pred, strict=True):
-        start = p.t - p.since_step
-        for v in visits(p):
-            w = [i for i in v if p.since_step[i] >= CREEP_FROM_S]
-            before = np.flatnonzero(p.t < start[v[0]])
-            if len(w) < 2 or not before.size:
-                continue
-            b = int(before[np.argmax(p.t[before])])
-            a, e = w[0], w[-1]
-            step = p.y[a] - p.y[b]
-            big = np.abs(step) >= 3.0 * np.hypot(p.sigma[a], p.sigma[b])
-            creep = ((p.y[e] - p.y[a]) - (f[e] - f[a])) / np.hypot(p.sigma[a], p.sigma[e])
-            num += np.where(big, np.sign(step) * creep, 0.0)
-            n += big
-    return num / np.sqrt(np.maximum(n, 1.0)), n
 
 
 def creep_residuals(points: list[Points], pred: list[FloatArray]) -> FloatArray:

@@ -111,6 +111,7 @@ def build_report(
                     'heldout_gain_se': c.cv_gain_se,
                     'qualifies': c.qualifies,
                     'failed': c.fit.failed,
+                    'fitted': c.fitted,
                     'identifiability': {
                         k: v for k, v in prep.items() if k.startswith(c.effect + '.')
                     },

@@ -41,6 +41,7 @@ from .fit import (
     param_report,
     prior_params,
 )
+from .holds import CREEP_EFFECT, creep_z
 from .runner import CHANNELS
 
 FloatArray = NDArray[np.float64]
@@ -63,6 +64,10 @@ LEAD = 2.5  # least ratio of its tempered evidence to the runner-up's (a rival: 
 SHARE_PART = 0.6  # least share of the bare misfit
 SHARE_DISC = 0.5  # least share of the misfit left by model + discrepancy
 HELDOUT_PART = 100.0  # least held-out evidence over model + discrepancy
+#: relaxation is fitted only where the holds creep beyond the current model: one-sided z
+#: (holds.creep_z) at least this in some channel; below it in every channel (and with
+#: holds to tell) it is scored at its 'off' value, not fitted (Options.creep_screen)
+SCREEN_Z = 2.0
 SEED = 20130  # the block bootstrap's generator (results repeat run to run)
 
 
@@ -77,6 +82,7 @@ class Options:
     converge_nfev: int = 40  # the baseline's first fit runs to convergence (or this budget)
     pick: str | None = None  # effect to select when the result is ambiguous
     sensitivity: bool = True
+    creep_screen: bool = True  # relaxation not fitted where the holds show no creep
 
 
 @dataclass
@@ -107,6 +113,7 @@ class Candidate:
     open_profile: list[str] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)  # why it is not named
     short_of_lead: bool = False  # among its reasons: it does not lead the others (LEAD)
+    fitted: bool = True  # False: scored at its 'off' value (no_creep)
 
     @property
     def only_short_of_lead(self) -> bool:
@@ -368,6 +375,8 @@ class _Shared:
     def fit_job(self, args: Job) -> Fit:
         effects, base, new, nfev = args
         self.restore()
+        if nfev == 0 and new is not None:  # not fitted: the effect at its 'off' value
+            return off_fit(self.net, self.sessions, effects, base, new)
         return fit_variant(self.net, self.sessions, effects, base, new, nfev)
 
     def score_job(self, args: tuple[Fit, str, Fit, float, int]) -> Candidate:
@@ -440,8 +449,8 @@ def _longest_first(job: Job) -> tuple[bool, bool]:
     processes meanwhile: a relaxing model is solved at 5x the instants (8757 against 1813
     on a 136 s session), an effect of :data:`catalogue.EVERY_START` is fitted from each
     of its starts."""
-    effects, _, new, _ = job
-    return 'viscoelastic_relaxation' not in effects, new not in catalogue.EVERY_START
+    effects, _, new, nfev = job
+    return nfev == 0 or 'viscoelastic_relaxation' not in effects, new not in catalogue.EVERY_START
 
 
 def fit_many(
@@ -513,6 +522,37 @@ def off_values(
                 return None
             out[p.name] = v
     return out
+
+
+def no_creep(sessions: list[Session], current: Fit) -> str | None:
+    """Why relaxation is not fitted against ``current``: its holds show no creep beyond
+    the model's (:func:`holds.creep_z` < :data:`SCREEN_Z` in every channel). None when
+    they do, or when no hold has a step to creep from (the test cannot tell)."""
+    z, holds = creep_z([s.points for s in sessions], current.pred)
+    if not holds.any() or float(np.max(z)) >= SCREEN_Z:
+        return None
+    return (
+        f'not fitted: the holds show no creep beyond the model (largest z {np.max(z):.1f} < '
+        f'{SCREEN_Z:g} over {int(np.max(holds))} holds); scored at its off value'
+    )
+
+
+def off_fit(
+    net: Network,
+    sessions: list[Session],
+    effects: tuple[str, ...],
+    base: dict[str, float],
+    new: str,
+) -> Fit:
+    """The variant ``effects`` with ``new`` at its 'off' value and the other parameters at
+    ``base``: the current model, scored as a candidate without fitting it."""
+    params = params_for(net, effects)
+    start = {p.name: base.get(p.name, p.nominal) for p in params}
+    mag = catalogue.MAGNITUDE[new]
+    off = {mag.param: mag.off, **mag.fixed}
+    start.update({p.name: off.get(p.path, p.nominal) for p in params if p.effect == new})
+    obj = Objective(net, sessions, params, effects)
+    return finish(obj, np.array([p.to_x(start[p.name]) for p in params]))
 
 
 def at_least_off(net: Network, sessions: list[Session], f: Fit, effect: str, current: Fit) -> Fit:
@@ -891,9 +931,17 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
                 )
             )
             break
-        jobs: list[Job] = [((*selected, e), current.values, e, opts.max_nfev) for e in todo]
+        screened = no_creep(sessions, current) if opts.creep_screen else None
+        unfitted = {CREEP_EFFECT} if screened and CREEP_EFFECT in todo else set()
+        jobs: list[Job] = [
+            ((*selected, e), current.values, e, 0 if e in unfitted else opts.max_nfev) for e in todo
+        ]
         seeds = [int(v) for v in rng.integers(0, 2**31, len(todo))]
         cands = candidates_of(net, sessions, jobs, current, misfit_p, seeds, opts)
+        for c in cands:
+            if c.effect in unfitted:
+                c.fitted = False
+                c.reasons.append(str(screened))
         cands.sort(key=lambda c: -c.evidence)
         apply_gates(cands)
         rnd = Round(current, cands, None)
