@@ -12,6 +12,8 @@ of another subject, nothing hidden; SYNTHETIC, in a temporary directory).
                            session's own, written by synth --anatomy)
         [--repeat N]  (time the run N times)
         [--report FILE]  (keep the last run's report.json there)
+        [--vs=--no-creep]  (each run followed by one with that run option, e.g. relaxation
+                            fitted whatever the holds show: before/after in the same run)
 
 Also times the session read alone, and prints the load average around each run (the
 machine is shared: compare before/after only from the same, interleaved run).
@@ -72,13 +74,14 @@ def bench(
     anatomy: Path | None = None,
     repeat: int = 1,
     report: Path | None = None,
+    vs: str | None = None,
 ) -> None:
     one, n, duration = warm_run(bags[0])
     read = read_time(bags[0])
     print(f'{label}: {duration:.1f} s session, {n} points; one warm model run {one:.3f} s')
     print(f'  read {read:.2f} s (one session)')
-    walls = []
-    for _ in range(repeat):
+    walls: dict[str, list[float]] = {}
+    for option in [o for _ in range(repeat) for o in ('', *([vs] if vs else []))]:
         load0 = os.getloadavg()[0]
         with tempfile.TemporaryDirectory() as d:
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -86,6 +89,7 @@ def bench(
             cmd = [*GAP, 'run', '--out', d, '--jobs', str(jobs)]
             cmd += [a for b in bags for a in ('--measured', str(b))]
             cmd += ['--anatomy', str(anatomy)] if anatomy else []
+            cmd += [option] if option else []
             subprocess.run(cmd, check=True, capture_output=True)
             total = time.perf_counter() - t0
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -96,16 +100,19 @@ def bench(
         cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         found = [s['effect'] for s in rep['selected']] or rep['ambiguous_effects'] or ['-']
         load1 = os.getloadavg()[0]
-        walls.append(total)
+        walls.setdefault(option, []).append(total)
         print(
-            f'  phrii-gap run --jobs {jobs} on {len(bags)} session(s): {total:.1f} s wall, '
+            f'  phrii-gap run {option + " " if option else ""}--jobs {jobs} on {len(bags)} '
+            f'session(s): {total:.1f} s wall, '
             f'{cpu:.1f} s CPU (= {total / one:.0f} warm model runs; '
             f'{total / (duration * len(bags)):.2f} s per session-second); '
             f'load {load0:.1f} -> {load1:.1f}'
         )
         print(f'  outcome {rep["outcome"]}: {", ".join(found)}')
-    if repeat > 1:
-        print(f'  wall {min(walls):.1f}-{max(walls):.1f} s over {repeat} runs')
+    for option, w in walls.items():
+        if repeat > 1:
+            name = f' {option}' if option else ''
+            print(f'  wall{name} {min(w):.1f}-{max(w):.1f} s over {repeat} runs')
 
 
 def write_full(d: Path, seed: int, sessions: int, anatomy: bool) -> tuple[list[Path], Path | None]:
@@ -140,14 +147,15 @@ def main() -> None:
     ap.add_argument('--anatomy', nargs='?', const='own', help='run --anatomy (see above)')
     ap.add_argument('--repeat', type=int, default=1, help='runs of each case')
     ap.add_argument('--report', type=Path, help="keep the last run's report.json here")
+    ap.add_argument('--vs', help='each run followed by one with this run option (e.g. --no-creep)')
     args = ap.parse_args()
     if args.bag:
         anat = Path(args.anatomy) if args.anatomy not in (None, 'own') else None
         names = ', '.join(str(b) for b in args.bag)
-        bench(f'session(s) {names}', args.bag, args.jobs, anat, args.repeat, args.report)
+        bench(f'session(s) {names}', args.bag, args.jobs, anat, args.repeat, args.report, args.vs)
         return
     if args.only != 'full':
-        bench('bundled session', [BAG], args.jobs, None, args.repeat, args.report)
+        bench('bundled session', [BAG], args.jobs, None, args.repeat, args.report, args.vs)
     if args.only != 'bundled':
         with tempfile.TemporaryDirectory() as tmp:
             d = args.keep or Path(tmp)
@@ -155,7 +163,7 @@ def main() -> None:
             bags, anat = write_full(d, args.seed, args.sessions, bool(args.anatomy))
             with_anat = ', its anatomy given' if anat else ''
             label = f'full protocol, Winkler truth, subject {args.seed}{with_anat}'
-            bench(label, bags, args.jobs, anat, args.repeat, args.report)
+            bench(label, bags, args.jobs, anat, args.repeat, args.report, args.vs)
 
 
 if __name__ == '__main__':

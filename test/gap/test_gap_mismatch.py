@@ -167,6 +167,7 @@ def test_mismatched_session_outcome(
         assert relax['not_named_because'][0].startswith('not fitted: the holds show no creep')
         st = relax['chi2_statistics']
         assert st['chi2'] == pytest.approx(st['base_chi2'], rel=1e-6)
+        assert 'not fitted: no creep in the holds' in (tmp_path / 'out' / 'report.md').read_text()
     else:
         # on another subject the hidden effect is named; the baseline misfits, so the share
         # and lead gates applied, and its profile closes on both sides

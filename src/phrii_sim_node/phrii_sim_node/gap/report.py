@@ -521,6 +521,8 @@ def _markdown(rep: dict[str, Any], figures: list[str]) -> str:
     ]
     for c in rep['candidates']:
         ps = ', '.join(f'{k}={v:.4g}' for k, v in c['params'].items())
+        if not c.get('fitted', True):
+            ps = f'not fitted: no creep in the holds ({ps})'
         lines.append(
             f'| {c["round"]} | {c["effect"]} | {c["delta_bic"]:.1f} | '
             f'{c["heldout_rmse"]:.3f} | {"yes" if c["qualifies"] else "no"} | {ps} |'
