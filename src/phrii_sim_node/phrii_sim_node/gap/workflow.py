@@ -931,8 +931,9 @@ def analyse(net: Network, sessions: list[Session], opts: Options | None = None) 
                 )
             )
             break
+        # (an effect the user picks is fitted: it is theirs to judge)
         screened = no_creep(sessions, current) if opts.creep_screen else None
-        unfitted = {CREEP_EFFECT} if screened and CREEP_EFFECT in todo else set()
+        unfitted = {CREEP_EFFECT} - {opts.pick} if screened else set()
         jobs: list[Job] = [
             ((*selected, e), current.values, e, 0 if e in unfitted else opts.max_nfev) for e in todo
         ]
