@@ -7,7 +7,16 @@ skipped (inputs without an output) and the process CPU time per input. Prints th
 ratios node / pass-through of the same run (latency, CPU per input), the share of
 inputs answered, and the highest rate held with nothing skipped.
 
+On a shared machine one run's ratio moves more than most changes do: ``--repeat N``
+runs N node / pass-through pairs per rate, interleaved (pass-through, node, pass-through,
+node, ...), prints each pair's ratios and then their median and range.
+``--target NAME=CMD`` adds a node to compare (e.g. another checkout's ``sim_node``) in the
+same interleaving; ``--only`` runs a subset of the targets; ``--subscribe-all`` also
+subscribes to the pressure map, attachment pose and markers (the node builds those only
+while someone subscribes).
+
     .venv/bin/python bench/bench_node.py [--rates 100 250 500 750 1000] [--seconds 3]
+        [--repeat 3] [--only passthrough sim_node] [--threads] [--subscribe-all]
 """
 
 from __future__ import annotations
@@ -15,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -50,7 +60,7 @@ def thread_seconds(pid: int) -> dict[str, float]:
 
 
 def run_one(
-    cmd: list[str], rate: float, seconds: float, threads: bool = False
+    cmd: list[str], rate: float, seconds: float, threads: bool = False, subscribe_all: bool = False
 ) -> tuple[float, float, int, int, float]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -66,14 +76,21 @@ def run_one(
     lat: list[float] = []
     got: set[int] = set()
 
-    def on_out(m: RelativeDisplacement) -> None:
+    def on_out(data: bytes) -> None:
+        # taken serialised: the arrival time is not that of this process converting the
+        # message to Python, which differs between the targets (their outputs' sizes);
+        # the header's stamp leads the CDR body, after the 4-byte encapsulation
         now = time.time()
-        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-        lat.append(now - stamp)
-        got.add(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+        lat.append(now - (sec + 1e-9 * nanosec))
+        got.add(sec * 1_000_000_000 + nanosec)
 
     node.create_subscription(
-        RelativeDisplacement, '/phrii/relative_displacement', on_out, QoSProfile(depth=1000)
+        RelativeDisplacement,
+        '/phrii/relative_displacement',
+        on_out,
+        QoSProfile(depth=1000),
+        raw=True,
     )
     # the node's own counters (sim_node only): what it received and what it skipped, so a
     # missing output can be told apart from an input lost before it reached the node
@@ -87,6 +104,18 @@ def run_one(
                 diag['skipped'] = int(vals['skipped_inputs'])
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, QoSProfile(depth=10))
+    if subscribe_all:  # a recorder or RViz beside the controller: the large outputs too
+        from geometry_msgs.msg import PoseStamped
+        from visualization_msgs.msg import MarkerArray
+
+        from phrii_msgs.msg import PressureMap
+
+        for typ, topic in (
+            (PressureMap, '/phrii/pressure_map'),
+            (PoseStamped, '/phrii/attachment_pose'),
+            (MarkerArray, '/phrii/pressure_markers'),
+        ):
+            node.create_subscription(typ, topic, lambda _m: None, QoSProfile(depth=1000))
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     tq = node.create_publisher(JointState, '/maestro/mcp_torque', qos)
     te = node.create_publisher(StrapTension, '/maestro/strap_tension', qos)
@@ -185,6 +214,11 @@ def run_one(
             proc.wait()
 
 
+def _spread(xs: list[float], fmt: str) -> str:
+    """``median (min-max)`` of ``xs``."""
+    return f'{np.median(xs):{fmt}} ({min(xs):{fmt}}-{max(xs):{fmt}})'
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--rates', type=float, nargs='+', default=[100.0, 250.0, 500.0, 750.0, 1000.0])
@@ -192,7 +226,25 @@ def main() -> int:
     ap.add_argument(
         '--threads', action='store_true', help="also print each process's CPU per input by thread"
     )
+    ap.add_argument(
+        '--repeat', type=int, default=1, help='node / pass-through pairs per rate, interleaved'
+    )
+    ap.add_argument(
+        '--target',
+        action='append',
+        default=[],
+        metavar='NAME=CMD',
+        help='another node to run in the same interleaving (CMD split on spaces)',
+    )
+    ap.add_argument('--only', nargs='+', metavar='NAME', help='run only these targets')
+    ap.add_argument(
+        '--subscribe-all',
+        action='store_true',
+        help='also subscribe to the pressure map, attachment pose and markers',
+    )
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error('--repeat must be >= 1')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     targets = {
@@ -200,31 +252,61 @@ def main() -> int:
         'sim_node': [str(BIN / 'sim_node')],  # uncertainty on (the default sources)
         'sim_node_nounc': [str(BIN / 'sim_node'), '--ros-args', '-p', "uncertainty:=''"],
     }
-    results: dict[str, dict[float, tuple[float, float, int, int, float]]] = {k: {} for k in targets}
+    for spec in args.target:
+        name, sep, cmd = spec.partition('=')
+        if not sep or not name or not cmd.split():
+            ap.error(f'--target {spec!r}: expected NAME=CMD')
+        targets[name] = cmd.split()
+    if args.only:
+        unknown = set(args.only) - set(targets)
+        if unknown:
+            ap.error(f'--only: unknown targets {sorted(unknown)} (known: {list(targets)})')
+        targets = {k: v for k, v in targets.items() if k in args.only or k == 'passthrough'}
+    Run = tuple[float, float, int, int, float]
+    results: dict[str, dict[float, list[Run]]] = {k: {} for k in targets}
     for rate in args.rates:
-        for name, cmd in targets.items():
-            results[name][rate] = run_one(cmd, rate, args.seconds, args.threads)
-            med, p99, sk, n, cpu = results[name][rate]
-            print(
-                f'{name:12s} {rate:6.0f} Hz: latency median {med * 1e3:6.2f} ms, '
-                f'p99 {p99 * 1e3:6.2f} ms, skipped {sk}/{n}, '
-                f'process CPU {cpu * 1e6:5.0f} us per input',
-                flush=True,
-            )
-    for name in ('sim_node_nounc', 'sim_node'):
+        for rep in range(args.repeat):
+            for name, cmd in targets.items():
+                one = run_one(cmd, rate, args.seconds, args.threads, args.subscribe_all)
+                results[name].setdefault(rate, []).append(one)
+                med, p99, sk, n, cpu = one
+                print(
+                    f'{name:12s} {rate:6.0f} Hz: latency median {med * 1e3:6.2f} ms, '
+                    f'p99 {p99 * 1e3:6.2f} ms, skipped {sk}/{n}, '
+                    f'process CPU {cpu * 1e6:5.0f} us per input'
+                    + (f' [run {rep + 1}/{args.repeat}]' if args.repeat > 1 else ''),
+                    flush=True,
+                )
+    nodes = [k for k in targets if k != 'passthrough']
+    for name in nodes:
         for rate in args.rates:
-            (med, p99, sk, n, cpu), floor = results[name][rate], results['passthrough'][rate]
-            print(
-                f'ratio {name} / passthrough at {rate:.0f} Hz: latency median '
-                f'{med / floor[0]:.2f}x, p99 {p99 / floor[1]:.2f}x; CPU per input '
-                f'{cpu / floor[4]:.2f}x; answered {100.0 * (n - sk) / n:.1f}% '
-                f'(passthrough {100.0 * (floor[3] - floor[2]) / floor[3]:.1f}%)'
-            )
-    held = [r for r in args.rates if results['sim_node'][r][2] == 0]
-    print(
-        f'highest rate held by sim_node with nothing skipped: {max(held) if held else 0:.0f} Hz '
-        f'(of {args.rates})'
-    )
+            pairs = list(zip(results[name][rate], results['passthrough'][rate], strict=True))
+            r_med, r_p99, r_cpu, answered = [], [], [], []
+            for rep, ((med, p99, sk, n, cpu), floor) in enumerate(pairs):
+                r_med.append(med / floor[0])
+                r_p99.append(p99 / floor[1])
+                r_cpu.append(cpu / floor[4])
+                answered.append(100.0 * (n - sk) / n)
+                print(
+                    f'ratio {name} / passthrough at {rate:.0f} Hz: latency median '
+                    f'{r_med[-1]:.2f}x, p99 {r_p99[-1]:.2f}x; CPU per input '
+                    f'{r_cpu[-1]:.2f}x; answered {answered[-1]:.1f}% '
+                    f'(passthrough {100.0 * (floor[3] - floor[2]) / floor[3]:.1f}%)'
+                    + (f' [pair {rep + 1}/{len(pairs)}]' if len(pairs) > 1 else '')
+                )
+            if len(pairs) > 1:
+                print(
+                    f'ratios {name} / passthrough at {rate:.0f} Hz over {len(pairs)} pairs, '
+                    f'median (min-max): latency median {_spread(r_med, ".2f")}x, '
+                    f'p99 {_spread(r_p99, ".2f")}x; CPU per input {_spread(r_cpu, ".2f")}x; '
+                    f'answered {_spread(answered, ".1f")}%'
+                )
+    if 'sim_node' in results:
+        held = [r for r in args.rates if all(x[2] == 0 for x in results['sim_node'][r])]
+        print(
+            f'highest rate held by sim_node with nothing skipped: '
+            f'{max(held) if held else 0:.0f} Hz (of {args.rates})'
+        )
     return 0
 
 
