@@ -22,6 +22,7 @@ sim_node:
     pressure_map_period: 0.0      # [s] of input stamps between pressure maps (0: every estimate)
     pose_period: 0.0              # [s] of input stamps between attachment poses and TF (0: every estimate)
     input_depth: 10               # queue depth of the input subscriptions
+    max_backlog: 3                # torque inputs waiting that are still solved in order; more: the newest
     ack_inputs: false             # answer tensions and /clock on /phrii/input_ack, clock_ack (lockstep)
     uncertainty: priors,effects,map,inputs  # sources of the estimates' standard deviations ('' off)
     torque_std: 0.0               # [N m] MCP torque input noise (inputs source)

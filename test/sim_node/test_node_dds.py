@@ -412,9 +412,11 @@ def test_namespace_moves_every_topic_and_parameters_apply_or_refuse(
 def test_burst_faster_than_solving_answers_newest_and_counts_skipped(
     ros_env: dict[str, str],
 ) -> None:
-    """Inputs published back to back, faster than the node solves: every output is for a
-    newer input than the one before (it never works through a backlog), the newest input
-    is answered, and what was taken but not solved is counted as skipped."""
+    """Inputs published back to back: bursts of ``max_backlog`` + 1 (the shipped 3) are
+    answered in full and in order, none skipped; a longer burst, faster than the node
+    solves, gives outputs each for a newer input than the one before (it never works
+    through more than ``max_backlog``), the newest input is answered, and what was taken
+    but not solved is counted as skipped."""
     live = LiveNode(ros_env)
     try:
         straps = ['proximal_strap', 'distal_strap']
@@ -436,6 +438,35 @@ def test_burst_faster_than_solving_answers_newest_and_counts_skipped(
             lambda: want <= {(d.header.stamp.sec, d.header.stamp.nanosec) for d in live.disp},
             20,
         ), 'an input of a back-to-back pair was skipped'
+        # bursts of max_backlog + 1 back to back: the node has at most max_backlog
+        # waiting when it takes the first, so all are solved, in order
+        for k in range(3):
+            burst = [1.96 + 0.005 * k + 1e-5 * i for i in range(4)]
+            start = len(live.disp)
+            for i, t in enumerate(burst):
+                m = live.JointState()
+                live._stamp(m, t)
+                m.name, m.effort = ['index_mcp'], [0.2 + 0.01 * i]
+                live.tq.publish(m)
+            want = [(1, round((t - 1.0) * 1e9)) for t in burst]
+            end = start + len(burst)
+            assert live.spin_until(lambda e=end: len(live.disp) >= e, 20), (
+                f'burst {k}: {len(live.disp) - start} of {len(burst)} answered'
+            )
+            got_b = [(d.header.stamp.sec, d.header.stamp.nanosec) for d in live.disp[start:]]
+            assert got_b == want, f'burst {k} answered as {got_b}'
+        # and none counted as skipped: the next periodic diagnostics after them
+        seen0 = len(live.diag)
+
+        def skipped_after(seen: int) -> int | None:
+            for d in live.diag[seen:]:
+                kv = {v.key: v.value for v in d.status[0].values}
+                if 'skipped_inputs' in kv:
+                    return int(kv['skipped_inputs'])
+            return None
+
+        assert live.spin_until(lambda: skipped_after(seen0) is not None, 10)
+        assert skipped_after(seen0) == 0, skipped_after(seen0)
         first = len(live.disp)
         n = 300
         stamps = [2.0 + 1e-4 * i for i in range(n)]

@@ -32,6 +32,7 @@ import os
 import struct
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -143,6 +144,13 @@ PARAMS: dict[str, tuple[Any, str, tuple[Any, Any] | None]] = {
         (0.0, 10.0),
     ),
     'input_depth': (10, 'queue depth of the input subscriptions (sensor-data QoS)', (1, 1000)),
+    'max_backlog': (
+        3,
+        'torque inputs that may wait while one is solved and are still solved in arrival '
+        'order; with more waiting the node goes to the newest and counts the others as '
+        'skipped (0: always the newest)',
+        (0, 1000),
+    ),
     'uncertainty': (
         'priors,effects,map,inputs',
         "sources propagated to each estimate's standard deviations, comma separated: priors "
@@ -173,6 +181,7 @@ RUNTIME = (
     'marker_period',
     'pressure_map_period',
     'pose_period',
+    'max_backlog',
 )
 #: of those, the ones the live logic's config holds
 _LIVE_FIELDS = RUNTIME[:6]
@@ -280,6 +289,7 @@ class SimNode(Node):
         self.press_period = float(p['pressure_map_period'])
         self.pose_period = float(p['pose_period'])
         self._last_press = self._last_pose = -math.inf
+        self.max_backlog = int(p['max_backlog'])
         self._fielddefs = typestore().fielddefs
         self._torque_layout: _Layout | None = None
         self._templates()
@@ -318,10 +328,11 @@ class SimNode(Node):
             self.create_subscription(ClockMsg, '/clock', self._ack_clock, QoSProfile(depth=10))
 
         # One thread. Each torque callback first takes every torque and tension message
-        # already waiting in the subscriptions (tensions are applied), and of the torques
-        # keeps at most one to solve next, counting the others as skipped. So the node
-        # never queues without bound and never falls behind by more than one input,
-        # without a second thread competing for the GIL.
+        # already waiting in the subscriptions (tensions are applied) and solves the
+        # torques in arrival order while at most max_backlog wait; with more, it goes to
+        # the newest and counts the others as skipped. So the node never queues without
+        # bound and never falls behind by more than max_backlog inputs, without a second
+        # thread competing for the GIL.
         self._torque_sub = self.create_subscription(
             JointState, 'maestro/mcp_torque', self._on_torque, in_qos, raw=True
         )
@@ -394,6 +405,8 @@ class SimNode(Node):
                 self.press_period = float(prm.value)
             elif prm.name == 'pose_period':
                 self.pose_period = float(prm.value)
+            elif prm.name == 'max_backlog':
+                self.max_backlog = int(prm.value)
         return SetParametersResult(successful=True)
 
     def _now(self) -> float | None:
@@ -440,23 +453,25 @@ class SimNode(Node):
         return out
 
     def _on_torque(self, data: bytes) -> None:
-        # At most one input waits while one is solved: with one newer input waiting (a
-        # controller's jitter), this one is solved and then that one; with more, the
-        # node is behind, so it goes straight to the newest and counts the rest.
+        # Inputs waiting while one is solved (a controller's jitter, a pause of the
+        # machine) are solved in arrival order while at most max_backlog wait; with more,
+        # the node is behind, so it goes straight to the newest and counts the rest.
         # Torques are taken serialised: the ones skipped cost no conversion, and one laid
         # out as the last good one is read at its offsets (_solve_and_publish). Once none
         # waits, the uncertainty check runs in parts until one comes (_idle).
-        pending: bytes | None = data
-        while pending is not None:
+        pending: deque[bytes] = deque((data,))
+        while pending:
             for t_msg in self._take_waiting(self._tension_sub):
                 self._on_tension(t_msg)
-            newer = self._take_waiting(self._torque_sub, raw=True)
-            if len(newer) > 1:
-                self.live.counters.skipped += len(newer)
-                pending = newer.pop()
-                newer = []
-            self._solve_and_publish(pending)
-            pending = newer[0] if newer else self._idle()
+            pending.extend(self._take_waiting(self._torque_sub, raw=True))
+            if len(pending) > 1 + self.max_backlog:
+                self.live.counters.skipped += len(pending) - 1
+                newest = pending.pop()
+                pending.clear()
+                pending.append(newest)
+            self._solve_and_publish(pending.popleft())
+            if not pending and (waiting := self._idle()) is not None:
+                pending.append(waiting)
 
     def _idle(self) -> bytes | None:
         """While no torque input waits: the parts of a deferred uncertainty check, one at a
