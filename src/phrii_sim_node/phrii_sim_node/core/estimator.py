@@ -4,6 +4,7 @@ bag replay and the gap workflow (one engine, one code path)."""
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 from enum import Enum
 
@@ -93,11 +94,15 @@ class Estimator:
         last, prev = self._last, self._prev
         if last is None or prev is None:
             return 0.0
-        du = last.u - prev.u
-        nrm = float(du @ du)
+        # Python floats: a few inputs, once per step (numpy's per-call cost is most of it)
+        lu: list[float] = last.u.tolist()
+        du = [a - b for a, b in zip(lu, prev.u.tolist(), strict=True)]
+        nrm = float(sum(map(operator.mul, du, du)))
         if nrm == 0.0:
             return 0.0
-        return min(2.0, max(0.0, float((u - last.u) @ du) / nrm))
+        uu: list[float] = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
+        num = sum(map(operator.mul, map(operator.sub, uu, lu), du))
+        return min(2.0, max(0.0, float(num) / nrm))
 
     def _warm(self, u: FloatArray, dt: float | None) -> tuple[Equilibrium, Estimate] | None:
         """The quasi-static step from :meth:`_predicted`'s start in one kernel call

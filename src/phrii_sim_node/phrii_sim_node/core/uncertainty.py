@@ -732,24 +732,22 @@ class Propagator:
         spread = np.sqrt(var) / fo
         skewed = np.abs(skew) > SKEW_MAX
         spreads = (spread > SPREAD_FACTOR) | (spread < 1.0 / SPREAD_FACTOR)
-        named: dict[int, set[str]] = {j: {'solve_failed'} for j, f in enumerate(failed) if f}
-        for r in np.flatnonzero(skewed | spreads):
-            # the sources that make the output's departure: those with at least half the
-            # largest share of its third moment or of its extra variance
-            share = np.abs(m3[r]) + np.abs(a[r] ** 2 + 2.0 * b[r] ** 2 - g[r] ** 2) * math.sqrt(
-                var[r]
-            )
-            how = {'skewed'} if skewed[r] else set()
-            how |= {'spread'} if spreads[r] else set()
-            for j in np.flatnonzero(share >= 0.5 * share.max()).tolist():
-                named.setdefault(j, set()).update(how)
+        # per flagged output, the sources that make its departure: those with at least
+        # half the largest share of its third moment or of its extra variance
+        share = np.abs(m3) + np.abs(a**2 + 2.0 * b**2 - g**2) * np.sqrt(var)[:, None]
+        top = share >= 0.5 * share.max(axis=1, keepdims=True) if share.size else share > 0
+        by_skew = (top & skewed[:, None]).any(axis=0).tolist()
+        by_spread = (top & spreads[:, None]).any(axis=0).tolist()
         names = self.sources.names
-        return tuple(
-            f'{how}:{names[j]}'
-            for j in sorted(named)
-            for how in ('skewed', 'spread', 'solve_failed')
-            if how in named[j]
-        )
+        out: list[str] = []
+        for j, name in enumerate(names):
+            if by_skew[j]:
+                out.append(f'skewed:{name}')
+            if by_spread[j]:
+                out.append(f'spread:{name}')
+            if j < len(failed) and failed[j]:
+                out.append(f'solve_failed:{name}')
+        return tuple(out)
 
     def responses(
         self, eq: Equilibrium, est: Estimate, dt: float | None = None

@@ -189,6 +189,9 @@ _LIVE_FIELDS = RUNTIME[:6]
 
 #: shortest interval between two /diagnostics statuses of the same problem [s]
 PROBLEM_PERIOD = 0.1
+#: how long the node goes by what it last learned of the large outputs' subscribers [s]
+#: (asking the middleware costs microseconds per topic and input)
+LISTENERS_PERIOD = 0.05
 _DISP_TYPE = 'phrii_msgs/msg/RelativeDisplacement'
 _PRESS_TYPE = 'phrii_msgs/msg/PressureMap'
 #: the estimates' field of reasons a band is not trusted (Uncertainty.untrusted_because),
@@ -290,6 +293,8 @@ class SimNode(Node):
         self.pose_period = float(p['pose_period'])
         self._last_press = self._last_pose = -math.inf
         self.max_backlog = int(p['max_backlog'])
+        self._listeners_until = -math.inf
+        self._listeners = (False, False, False)
         self._fielddefs = typestore().fielddefs
         self._torque_layout: _Layout | None = None
         self._templates()
@@ -327,17 +332,19 @@ class SimNode(Node):
             self.pub_clock_ack = self.create_publisher(Header, 'phrii/clock_ack', out_qos)
             self.create_subscription(ClockMsg, '/clock', self._ack_clock, QoSProfile(depth=10))
 
-        # One thread. Each torque callback first takes every torque and tension message
-        # already waiting in the subscriptions (tensions are applied) and solves the
-        # torques in arrival order while at most max_backlog wait; with more, it goes to
-        # the newest and counts the others as skipped. So the node never queues without
-        # bound and never falls behind by more than max_backlog inputs, without a second
-        # thread competing for the GIL.
-        self._torque_sub = self.create_subscription(
-            JointState, 'maestro/mcp_torque', self._on_torque, in_qos, raw=True
-        )
+        # One thread. The executor hands over the inputs in arrival order (the events
+        # executor: one queue; the classic one: tensions first, as created first). A
+        # torque callback takes every torque message already waiting and solves them in
+        # arrival order while at most max_backlog wait; with more, it goes to the newest
+        # and counts the others as skipped. Before solving a torque it took itself, it
+        # takes the waiting tensions (applied). So the node never queues without bound
+        # and never falls behind by more than max_backlog inputs, without a second thread
+        # competing for the GIL.
         self._tension_sub = self.create_subscription(
             StrapTension, 'maestro/strap_tension', self._on_tension, in_qos
+        )
+        self._torque_sub = self.create_subscription(
+            JointState, 'maestro/mcp_torque', self._on_torque, in_qos, raw=True
         )
         # health reports keep coming on the steady clock, also under use_sim_time while
         # no /clock is published (a paused replay)
@@ -460,10 +467,13 @@ class SimNode(Node):
         # out as the last good one is read at its offsets (_solve_and_publish). Once none
         # waits, the uncertainty check runs in parts until one comes (_idle).
         pending: deque[bytes] = deque((data,))
+        handed = True  # the executor's: the tensions that came before it are applied
         while pending:
-            for t_msg in self._take_waiting(self._tension_sub):
-                self._on_tension(t_msg)
             pending.extend(self._take_waiting(self._torque_sub, raw=True))
+            if not handed or len(pending) > 1:
+                for t_msg in self._take_waiting(self._tension_sub):
+                    self._on_tension(t_msg)
+            handed = False
             if len(pending) > 1 + self.max_backlog:
                 self.live.counters.skipped += len(pending) - 1
                 newest = pending.pop()
@@ -661,16 +671,31 @@ class SimNode(Node):
         self.pub_disp.publish(out.data(why))
         # the other outputs are built only while someone subscribes (a recorder, RViz),
         # and at most once per their period of input stamps
+        now = time.monotonic()
+        press, pose, mark = self._listening(now)
         t = r.stamp
-        if _due(self._last_press, t, self.press_period) and self.pub_press.get_subscription_count():
+        if press and _due(self._last_press, t, self.press_period):
             self._last_press = t
             self._publish_pressure(e, unc, stamp)
-        if _due(self._last_pose, t, self.pose_period) and (
-            self.tf is not None or self.pub_pose.get_subscription_count()
-        ):
+        if pose and _due(self._last_pose, t, self.pose_period):
             self._last_pose = t
             self._publish_pose(e, stamp)
-        self._publish_markers(stamp, e, unc)
+        if mark and now - self._last_marker >= self.marker_period:
+            self._last_marker = now
+            self._publish_markers(stamp, e, unc)
+
+    def _listening(self, now: float) -> tuple[bool, bool, bool]:
+        """Whether the pressure map, the pose (or TF) and the markers have subscribers,
+        asked of the middleware at most every ``LISTENERS_PERIOD`` [s] of ``now``
+        (monotonic)."""
+        if now >= self._listeners_until:
+            self._listeners_until = now + LISTENERS_PERIOD
+            self._listeners = (
+                self.pub_press.get_subscription_count() > 0,
+                self.tf is not None or self.pub_pose.get_subscription_count() > 0,
+                self.pub_mark.get_subscription_count() > 0,
+            )
+        return self._listeners
 
     def _publish_pressure(self, e: Any, unc: Uncertainty | None, stamp: Any) -> None:
         out = self._press_out if unc is None or self._press_out_std is None else self._press_out_std
@@ -734,23 +759,20 @@ class SimNode(Node):
 
     def _publish_markers(self, stamp: Any, e: Any, unc: Uncertainty | None = None) -> None:
         # markers are for people: at controller rates they are thinned to marker_period
-        now = time.monotonic()
-        if now - self._last_marker >= self.marker_period and self.pub_mark.get_subscription_count():
-            self._last_marker = now
-            header = Header(stamp=stamp, frame_id=self.frame)
-            arr = self._markers(header, e.site_position, e.pressure)
-            if unc is not None:  # the band: a translucent cylinder to mean + 2 sd
-                band = self._markers(
-                    header,
-                    e.site_position,
-                    e.pressure + 2.0 * unc.pressure_std,
-                    'phrii_pressure_2sd',
-                )
-                for mk in band.markers:
-                    mk.scale.x = mk.scale.y = 0.011
-                    mk.color.a = 0.25
-                arr.markers += band.markers
-            self.pub_mark.publish(arr)
+        header = Header(stamp=stamp, frame_id=self.frame)
+        arr = self._markers(header, e.site_position, e.pressure)
+        if unc is not None:  # the band: a translucent cylinder to mean + 2 sd
+            band = self._markers(
+                header,
+                e.site_position,
+                e.pressure + 2.0 * unc.pressure_std,
+                'phrii_pressure_2sd',
+            )
+            for mk in band.markers:
+                mk.scale.x = mk.scale.y = 0.011
+                mk.color.a = 0.25
+            arr.markers += band.markers
+        self.pub_mark.publish(arr)
 
     def _markers(
         self, header: Any, pos: np.ndarray, pressure: np.ndarray, ns: str = 'phrii_pressure'
