@@ -159,6 +159,12 @@ class LiveEstimator:
         self._tq_idx = model.input_index(config.torque_input)
         n = len(model.strap_names)
         self._tension = self._u0[self._pre_idx].astype(np.float64)
+        # what each torque input starts from, rebuilt per accepted tension (not per
+        # torque): a snapshot of the tensions (never written: results hold it) and the
+        # inputs with them applied
+        self._tension_in = self._tension.copy()
+        self._u_in = self._u0.copy()
+        self._u_in[self._pre_idx] = self._tension_in
         self._strap_stamp = np.full(n, -math.inf)  # stamp of the tension in use, per strap
         self._strap_ref = np.full(n, -math.inf)  # ordering reference, per strap
         self._torque_stamp = -math.inf
@@ -188,6 +194,8 @@ class LiveEstimator:
             self._tension[i] = float(v)
             self._strap_stamp[i] = stamp
             self._strap_ref[i] = min(stamp, now)
+        self._tension_in = self._tension.copy()
+        self._u_in[self._pre_idx] = self._tension_in
         if first and set(names) != set(self.model.strap_names):
             missing = sorted(set(self.model.strap_names) - set(names))
             c.problem(
@@ -274,10 +282,9 @@ class LiveEstimator:
         if reason:
             return self._invalid(stamp, torque, reason, 'torque')
         assert torque is not None and now is not None
-        tension = self._tension.copy()
-        u = self._u0.copy()
+        tension = self._tension_in
+        u = self._u_in.copy()
         u[self._tq_idx] = torque
-        u[self._pre_idx] = tension
         t_last = self.est.snapshot()[2]
         if self._rollback is not None and t_last is not None and stamp < t_last:
             self.est.restore(self._rollback)  # older than steps stamped ahead: undo them
