@@ -115,7 +115,9 @@ def run_one(
             (PoseStamped, '/phrii/attachment_pose'),
             (MarkerArray, '/phrii/pressure_markers'),
         ):
-            node.create_subscription(typ, topic, lambda _m: None, QoSProfile(depth=1000))
+            node.create_subscription(
+                typ, topic, lambda _m: None, QoSProfile(depth=1000), raw=True
+            )  # not converted: this process's load stays the same
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     tq = node.create_publisher(JointState, '/maestro/mcp_torque', qos)
     te = node.create_publisher(StrapTension, '/maestro/strap_tension', qos)
