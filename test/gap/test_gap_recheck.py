@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from .conftest import contract_errors, run, synth
 
 
@@ -35,3 +37,23 @@ def test_a_name_the_anatomys_measurement_error_undoes_is_withdrawn(tmp_path: Pat
     assert 'tissue_strain_stiffening' in nxt['description']
     assert (tmp_path / 'out' / 'next_experiment.yaml').exists()
     assert contract_errors(tmp_path / 'out' / 'report.json') == ''
+
+
+def test_the_widened_recheck_keeps_the_prior_an_effect_replaces() -> None:
+    """Strap elasticity is the strap stiffness beyond its prior's range: its recheck with
+    the priors widened keeps that prior's range (widened, it would be the effect), and
+    widens every other."""
+    from phrii_sim_node.core.network import Network
+    from phrii_sim_node.gap.fit import REPLACES, prior_params
+    from phrii_sim_node.io.config import default_model_config, load_network
+
+    net: Network = load_network(default_model_config())
+    strap = REPLACES['strap_elasticity']
+    plain = {p.path: (p.lower, p.upper) for p in prior_params(net)}
+    kept = {p.path: (p.lower, p.upper) for p in prior_params(net, 2.0, kept=strap)}
+    wide = {p.path: (p.lower, p.upper) for p in prior_params(net, 2.0)}
+    assert strap[0] in plain and kept[strap[0]] == plain[strap[0]] != wide[strap[0]]
+    lo, hi = plain[strap[0]]
+    assert wide[strap[0]] == pytest.approx((lo * lo, hi * hi))  # 2x in log about nominal 1
+    others = [k for k in plain if k != strap[0]]
+    assert others and all(kept[k] == wide[k] != plain[k] for k in others)

@@ -103,14 +103,17 @@ class Fit:
         return {p.path: self.values[p.name] for p in self.params if p.effect is None}
 
 
-def prior_params(net: Network, widen: float = 1.0, frozen: tuple[str, ...] = ()) -> list[Param]:
-    """The config's priors as parameters; ``widen`` stretches each range about its nominal
-    (:meth:`Prior.span`)."""
+def prior_params(
+    net: Network, widen: float = 1.0, frozen: tuple[str, ...] = (), kept: tuple[str, ...] = ()
+) -> list[Param]:
+    """The config's priors as parameters, but the ``frozen`` (by path); ``widen`` stretches
+    each range about its nominal (:meth:`Prior.span`), but the ``kept``'s."""
     out = []
     for pr in net.priors:
         if pr.path in frozen:
             continue
-        lo, hi = pr.span(widen)  # a placement linear about its nominal, a scale in log
+        # a placement linear about its nominal, a scale in log
+        lo, hi = pr.span(1.0 if pr.path in kept else widen)
         if not pr.additive:
             lo, hi = math.exp(lo), math.exp(hi)
         out.append(Param(pr.name, pr.path, None, lo, hi, pr.nominal, not pr.additive))

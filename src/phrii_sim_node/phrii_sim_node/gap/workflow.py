@@ -319,9 +319,11 @@ def _start_values(
     return out or [start]
 
 
-def params_for(net: Network, effects: tuple[str, ...], widen: float = 1.0) -> list[Param]:
+def params_for(
+    net: Network, effects: tuple[str, ...], widen: float = 1.0, kept: tuple[str, ...] = ()
+) -> list[Param]:
     frozen = tuple(p for e in effects for p in REPLACES.get(e, ()))
-    out = prior_params(net, widen, frozen)
+    out = prior_params(net, widen, frozen, kept)
     for e in effects:
         out += effect_params(e)
     return out
@@ -336,8 +338,9 @@ def fit_variant(
     max_nfev: int,
     widen: float = 1.0,
     tight: bool = False,
+    kept: tuple[str, ...] = (),
 ) -> Fit:
-    params = params_for(net, effects, widen)
+    params = params_for(net, effects, widen, kept)
     # each start fitted, the better kept: the lowest start by one run can be where the
     # effect's gradient vanishes (slip at mu 0.5 on a 136 s session of another hand: 1.40e6
     # -> 1.37e6 after 9 iterations, where the nominal priors' best start, 1.43e6, reached
@@ -1115,7 +1118,12 @@ def recheck(
 ) -> dict[str, Any]:
     """The baseline and the leading candidates refitted on ``net`` (the analysed network or
     a variant of it) with the priors' ranges stretched by ``widen``, judged by the same
-    evidence and share gates; ``what`` names the variant in the changes it reports."""
+    evidence and share gates; ``what`` names the variant in the changes it reports.
+
+    A prior an effect replaces (:data:`fit.REPLACES`: the strap's stiffness, for strap
+    elasticity) keeps its range in that effect's widened baseline: widened, it would be
+    the effect itself (the strap stiffness beyond the prior's range), and the recheck
+    would only ask whether the effect lies within twice the range."""
     names = list(dict.fromkeys([*res.selected, *res.ambiguous]))
     base_w = fit_variant(net, sessions, (), res.baseline.values, None, opts.baseline_nfev, widen)
     misfit_w = noise_p(base_w.chi2, base_w.n_res, base_w.k)
@@ -1140,7 +1148,14 @@ def recheck(
             (r.base for r in res.rounds if any(c.fit.effects == effects for c in r.candidates)),
             res.baseline,
         )
-        ref_w = base_w if ref is res.baseline else ref
+        kept = REPLACES.get(e, ()) if widen != 1.0 else ()
+        if ref is not res.baseline:
+            ref_w = ref
+        elif kept:
+            vals = res.baseline.values
+            ref_w = fit_variant(net, sessions, (), vals, None, opts.baseline_nfev, widen, kept=kept)
+        else:
+            ref_w = base_w
         dbic = f.bic - ref_w.bic
         ev = disc.tempered_evidence(ref_w, f)
         share = disc.share_of_misfit(ref_w, f)
