@@ -191,9 +191,8 @@ def warm_solve(
         )  # fmt: skip
     except (ValueError, BufferError, SolverError):  # not in place, or Newton failed
         return None
-    fin, o, o_tau = w.finished, w.thickening_at, w.moment_at
-    thickening, tau = w.inp[o : o + model.n_sites], w.inp[o_tau : o_tau + len(base.moment_tau)]
-    prep = torqued(base, u, thickening, tau)
+    fin = w.finished
+    prep = torqued(base, u, w.thickening, w.moment_tau)
     eq = Equilibrium(
         w.q, w.lam, History(fin.slip, fin.relax), w.forces, w.iterations, w.residual, u,
         None, prep, fin,

@@ -35,8 +35,8 @@ time, and each row's history from the row before.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, fields
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,6 +56,27 @@ from .model import (
 
 FloatArray = NDArray[np.float64]
 _c = compiled_module()
+_T = TypeVar('_T')
+
+
+def built(cls: type[_T], *values: Any) -> _T:
+    """An instance of the dataclass ``cls`` with these field values in field order, made
+    without its ``__init__``: a frozen dataclass sets each field through
+    ``object.__setattr__``, which costs more than the views themselves on a live input's
+    path (for classes without ``__post_init__``; all fields given)."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(_field_names(cls), values, strict=True))
+    return obj
+
+
+_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _field_names(cls: type) -> tuple[str, ...]:
+    names = _NAMES.get(cls)
+    if names is None:
+        names = _NAMES[cls] = tuple(f.name for f in fields(cls))
+    return names
 
 
 @dataclass(frozen=True)
@@ -238,8 +259,8 @@ class Warm:
     finished: Finished  # with its padded outputs
     iterations: int
     residual: float  # max |Q + J^T lambda| [N]
-    thickening_at: int  # where inp holds the thickening (U,) [m]
-    moment_at: int  # and the signed moments (entries,) [N m]
+    thickening: FloatArray  # (U,) [m] the torque terms the kernel wrote into inp
+    moment_tau: FloatArray  # (entries,) signed moments [N m]
 
 
 @dataclass(frozen=True)
@@ -260,8 +281,9 @@ class _WarmPlan:
     o_fin: int
     o_est: int
     size: int
-    o_thick: int
-    o_tau: int
+    # the buffer's parts as fields of one record: a field's view costs less than a
+    # slice and a reshape
+    record: np.dtype[np.void]
 
 
 def _warm_plan(model: Model, max_step: float, n_inp: int) -> _WarmPlan:
@@ -279,9 +301,37 @@ def _warm_plan(model: Model, max_step: float, n_inp: int) -> _WarmPlan:
     o_est = o_fin + finish_len(model)
     o_thick = (2 * d + d * kd) * U
     o_tau = o_thick + (3 + kd) * U + 3 * S + d * len(model.force_node)
+    size = o_est + 6 * A + 5 * U + 1
+    n_tau, n_straps = len(model.moment_att), len(model.strap_names)
+    o_site = o_out + N + 2 * N * N  # the per-site fields of the forces
+    o_pose = o_fin + (kd + 3) * U  # the attachments' translation, then rotation
+    parts = [
+        ('thickening', o_thick, (U,)), ('moment_tau', o_tau, (n_tau,)),
+        ('q', n_inp, (N,)), ('lam', n_inp + N, (m,)),
+        ('f', o_out, (N,)), ('K', o_out + N, (N, N)),
+        ('delta', o_site, (U,)), ('fn', o_site + U, (U,)), ('ft', o_site + 2 * U, (U, kd)),
+        ('f_trial', o_site + (2 + kd) * U, (U, kd)), ('ut', o_site + (2 + 2 * kd) * U, (U, kd)),
+        ('tension', o_site + (2 + 3 * kd) * U, (S,)),
+        ('slip', o_fin, (U, kd)), ('relax', o_fin + kd * U, (U,)),
+        ('state', o_fin + (kd + 1) * U, (U,)), ('pressure', o_fin + (kd + 2) * U, (U,)),
+        ('translation', o_pose, (A, d)),
+        ('rotation', o_pose + d * A, (A,) if d == 2 else (A, 3)),
+        ('strap_tension', o_est - n_straps, (n_straps,)),
+        ('p_translation', o_est, (A, 3)), ('p_rotation', o_est + 3 * A, (A, 3)),
+        ('p_position', o_est + 6 * A, (U, 3)), ('p_fn', o_est + 6 * A + 3 * U, (U,)),
+        ('p_ft', o_est + 6 * A + 4 * U, (U,)),
+    ]  # fmt: skip
+    record = np.dtype(
+        {
+            'names': [n for n, _, _ in parts],
+            'formats': [(np.float64, shape) for _, _, shape in parts],
+            'offsets': [8 * o for _, o, _ in parts],
+            'itemsize': 8 * size,
+        }
+    )
     plan = _WarmPlan(
         lay.ints, lay.stat, aints, astat, loads_i, loads_d, N, U, A, n_inp, o_out, o_fin,
-        o_est, o_est + 6 * A + 5 * U + 1, o_thick, o_tau,
+        o_est, size, record,
     )  # fmt: skip
     model.cache[key] = ((max_step, n_inp), plan)  # type: ignore[assignment]
     return plan
@@ -333,26 +383,19 @@ def warm_step(
     )  # fmt: skip
     if status != 0:
         raise SolverError(_FAILED[status].format(max_iter=max_iter, rmax=rmax))
-    N, U, A, e, n_inp, o_out, o_fin = p.N, p.U, p.A, p.o_est, p.n_inp, p.o_out, p.o_fin
-    padded = (
-        buf[e : e + 3 * A].reshape(A, 3),
-        buf[e + 3 * A : e + 6 * A].reshape(A, 3),
-        buf[e + 6 * A : e + 6 * A + 3 * U].reshape(U, 3),
-        buf[e + 6 * A + 3 * U : e + 6 * A + 4 * U],
-        buf[e + 6 * A + 4 * U : e + 6 * A + 5 * U],
-        float(buf[-1]),
+    r = np.ndarray((), p.record, buffer=buf)
+    forces = Forces(
+        r['f'], r['K'], None, r['delta'], r['fn'], r['ft'], r['f_trial'], r['ut'], r['tension']
     )
-    return Warm(
-        buf[:n_inp],
-        buf[n_inp : n_inp + N],
-        buf[n_inp + N : o_out],
-        _forces(buf[o_out:o_fin], N, U, model.dim - 1, False),
-        _finished(model, buf[o_fin:e], padded),
-        int(it),
-        float(rmax),
-        p.o_thick,
-        p.o_tau,
-    )
+    padded = (r['p_translation'], r['p_rotation'], r['p_position'], r['p_fn'], r['p_ft'])
+    fin = built(
+        Finished, r['slip'], r['relax'], r['state'].astype(np.int64), r['pressure'],
+        r['translation'], r['rotation'], r['strap_tension'], (*padded, float(buf[-1])),
+    )  # fmt: skip
+    return built(
+        Warm, buf[: p.n_inp], r['q'], r['lam'], forces, fin, int(it), float(rmax),
+        r['thickening'], r['moment_tau'],
+    )  # fmt: skip
 
 
 def _finish(

@@ -297,7 +297,9 @@ class LiveEstimator:
             return self._invalid(stamp, torque, f'solver failed: {err}', 'solver')
         dt = time.perf_counter() - t0
         c.solve_times.append(dt)
-        if float(np.abs(step.estimate.rotation).max()) > math.radians(self.config.max_rotation_deg):
+        # Python floats: a few attachments (a converged state has no NaN)
+        rotation: list[float] = step.estimate.rotation.ravel().tolist()
+        if max(map(abs, rotation)) > math.radians(self.config.max_rotation_deg):
             rot = np.degrees(np.abs(step.estimate.rotation).max(axis=1))
             a = int(rot.argmax())
             name = self.model.attachment_names[a]
