@@ -35,8 +35,8 @@ time, and each row's history from the row before.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,27 +56,6 @@ from .model import (
 
 FloatArray = NDArray[np.float64]
 _c = compiled_module()
-_T = TypeVar('_T')
-
-
-def built(cls: type[_T], *values: Any) -> _T:
-    """An instance of the dataclass ``cls`` with these field values in field order, made
-    without its ``__init__``: a frozen dataclass sets each field through
-    ``object.__setattr__``, which costs more than the views themselves on a live input's
-    path (for classes without ``__post_init__``; all fields given)."""
-    obj = object.__new__(cls)
-    obj.__dict__.update(zip(_field_names(cls), values, strict=True))
-    return obj
-
-
-_NAMES: dict[type, tuple[str, ...]] = {}
-
-
-def _field_names(cls: type) -> tuple[str, ...]:
-    names = _NAMES.get(cls)
-    if names is None:
-        names = _NAMES[cls] = tuple(f.name for f in fields(cls))
-    return names
 
 
 @dataclass(frozen=True)
@@ -248,9 +227,9 @@ def input_template(model: Model, prep: Prepared) -> tuple[FloatArray, FloatArray
     return inp, _bone_row(prep)
 
 
-@dataclass(frozen=True)
-class Warm:
-    """What :func:`warm_step` wrote: views of its one buffer."""
+class Warm(NamedTuple):
+    """What :func:`warm_step` wrote: views of its one buffer (a tuple: made once per live
+    input, where a frozen dataclass's ``__init__`` costs more)."""
 
     inp: FloatArray  # the solve's input buffer (the layout above)
     q: FloatArray  # (N,) [m]
@@ -388,13 +367,13 @@ def warm_step(
         r['f'], r['K'], None, r['delta'], r['fn'], r['ft'], r['f_trial'], r['ut'], r['tension']
     )
     padded = (r['p_translation'], r['p_rotation'], r['p_position'], r['p_fn'], r['p_ft'])
-    fin = built(
-        Finished, r['slip'], r['relax'], r['state'].astype(np.int64), r['pressure'],
-        r['translation'], r['rotation'], r['strap_tension'], (*padded, float(buf[-1])),
+    fin = Finished(
+        r['slip'], r['relax'], r['state'].astype(np.int64), r['pressure'], r['translation'],
+        r['rotation'], r['strap_tension'], (*padded, float(buf[-1])),
     )  # fmt: skip
-    return built(
-        Warm, buf[: p.n_inp], r['q'], r['lam'], forces, fin, int(it), float(rmax),
-        r['thickening'], r['moment_tau'],
+    return Warm(
+        buf[: p.n_inp], r['q'], r['lam'], forces, fin, int(it), float(rmax), r['thickening'],
+        r['moment_tau'],
     )  # fmt: skip
 
 

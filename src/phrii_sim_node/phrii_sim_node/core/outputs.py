@@ -9,7 +9,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .kernel import built
 from .model import Model, Prepared, cached, contact_states, reference_in_bone
 from .solvers import Equilibrium
 
@@ -74,9 +73,7 @@ def estimate(model: Model, eq: Equilibrium) -> Estimate:
     fin = eq.finished
     if fin is not None and fin.padded is not None:  # all of it, with the solve (warm_step)
         trans, rot, pos, fn, ft, peak = fin.padded
-        return built(
-            Estimate, trans, rot, pos, fn, ft, fin.pressure, fin.state, fin.strap_tension, peak
-        )
+        return Estimate(trans, rot, pos, fn, ft, fin.pressure, fin.state, fin.strap_tension, peak)
     if fin is not None:  # the compiled kernel computed these with the solve (kernel.finish)
         if model.dim == 2:
             n_att = len(fin.rotation)

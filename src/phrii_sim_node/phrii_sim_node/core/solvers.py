@@ -26,8 +26,8 @@ from scipy.integrate import BDF, DOP853, RK45, OdeSolver, Radau
 
 from .backend import Backend
 from .errors import SolverError
-from .kernel import built, input_template
 from .kernel import forces as kernel_forces
+from .kernel import input_template
 from .kernel import newton as kernel_newton
 from .kernel import newton_finished as kernel_newton_finished
 from .kernel import warm_step as kernel_warm_step
@@ -292,8 +292,7 @@ def torqued(
     """``base`` for inputs ``u`` that differ from its own only in the torque-driven
     columns: its geometry, fastened lengths and loads, with ``u``'s torque terms (built
     field by field: ``dataclasses.replace`` costs more, once per live input)."""
-    return built(
-        Prepared,
+    return Prepared(
         u,
         base.bone_R,
         base.bone_o,
