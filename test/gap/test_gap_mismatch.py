@@ -117,7 +117,7 @@ def test_candidate_at_off_scores_like_the_baseline(tmp_path: Path) -> None:
     assert again.chi2 > base.chi2 * (1 - 1e-3)  # converged: a second fit gains nothing
     for effect in ('co_contraction_thickening', 'tissue_strain_stiffening', 'strap_elasticity'):
         params = params_for(net, (effect,))
-        start = off_values(effect, base, params, 2.0e4)
+        start = off_values(effect, base.values, base.params, params, 2.0e4)
         assert start is not None
         x = np.array([p.to_x(start[p.name]) for p in params])
         off = finish(Objective(net, sessions, params, (effect,)), x)

@@ -506,18 +506,23 @@ def cv_gain_se(a: Fit, b: Fit) -> float:
 
 
 def off_values(
-    effect: str, current: Fit, params: list[Param], strap_k: float
+    effect: str,
+    values: dict[str, float],
+    current: list[Param],
+    params: list[Param],
+    strap_k: float,
 ) -> dict[str, float] | None:
-    """The current model's values with ``effect`` at its 'off' value (the same model as
-    ``current``), or None when 'off' lies outside the effect's search range; ``strap_k``
-    [N/m] is the network's webbing stiffness."""
+    """The current model's ``values`` (of its parameters ``current``) with ``effect`` at
+    its 'off' value among the variant's ``params`` (the same model as the current one), or
+    None when 'off' lies outside the effect's search range; ``strap_k`` [N/m] is the
+    network's webbing stiffness."""
     mag = catalogue.MAGNITUDE[effect]
     off = {mag.param: mag.off, **mag.fixed}
     if effect == 'strap_elasticity':
         # it replaces the strap prior: 'off' is the webbing estimate times that prior
-        prior = next((p for p in current.params if p.path in REPLACES[effect]), None)
-        off[mag.param] = strap_k * (current.values[prior.name] if prior else 1.0)
-    out = dict(current.values)
+        prior = next((p for p in current if p.path in REPLACES[effect]), None)
+        off[mag.param] = strap_k * (values[prior.name] if prior else 1.0)
+    out = dict(values)
     for p in params:
         if p.effect == effect:
             v = off.get(p.path, p.nominal)
@@ -547,13 +552,13 @@ def off_fit(
     base: dict[str, float],
     new: str,
 ) -> Fit:
-    """The variant ``effects`` with ``new`` at its 'off' value and the other parameters at
-    ``base``: the current model, scored as a candidate without fitting it."""
+    """The variant ``effects`` with ``new`` at its 'off' value (:func:`off_values`) and the
+    other parameters at ``base``: the current model, scored as a candidate without fitting
+    it. ``new`` is one whose 'off' lies in its search range (the screened relaxation)."""
     params = params_for(net, effects)
-    start = {p.name: base.get(p.name, p.nominal) for p in params}
-    mag = catalogue.MAGNITUDE[new]
-    off = {mag.param: mag.off, **mag.fixed}
-    start.update({p.name: off.get(p.path, p.nominal) for p in params if p.effect == new})
+    current = params_for(net, tuple(e for e in effects if e != new))
+    start = off_values(new, base, current, params, float(net.straps[0].stiffness_n_per_m))
+    assert start is not None, f"{new}'s 'off' lies outside its search range"
     obj = Objective(net, sessions, params, effects)
     return finish(obj, np.array([p.to_x(start[p.name]) for p in params]))
 
@@ -563,7 +568,8 @@ def at_least_off(net: Network, sessions: list[Session], f: Fit, effect: str, cur
     without it (a short fit from a grid start may stop short of the current model)."""
     if not f.failed and f.chi2 <= current.chi2:
         return f
-    start = off_values(effect, current, f.params, float(net.straps[0].stiffness_n_per_m))
+    strap_k = float(net.straps[0].stiffness_n_per_m)
+    start = off_values(effect, current.values, current.params, f.params, strap_k)
     if start is None:
         return f
     obj = Objective(net, sessions, f.params, f.effects)
