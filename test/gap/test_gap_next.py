@@ -14,6 +14,7 @@ from phrii_sim_node.cli import gap as cli
 from phrii_sim_node.core.model import compile_model
 from phrii_sim_node.gap import discrepancy as disc
 from phrii_sim_node.gap import experiment as ex
+from phrii_sim_node.gap.fit import Fit, build_model, prior_params
 from phrii_sim_node.gap.synth import protocol_named
 from phrii_sim_node.io.config import default_model_config, load_network
 from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
@@ -41,6 +42,37 @@ def test_separation_beyond_profiles_calibration_and_discrepancy() -> None:
     fc = fa.copy()
     fc[: s.points.n // 4, 0] += 0.003
     assert ex.separation_beyond(fa, fc, s) > 0.5 * ex.separation(fa, fc, s)
+
+
+def test_separation_with_the_explanation_refitted() -> None:
+    """A difference that one of b's priors can follow costs nothing once b is re-fitted,
+    its full price when the sessions so far hold that prior, and its full price when the
+    prior sits at the bound it would have to cross."""
+    net = load_network(default_model_config())
+    s = ex.design_points(net, ex.menu()[2][1], np.array([2e-4, 2e-5, 2e-5]), 100.0)
+    params = prior_params(net)
+    nominal = {p.name: p.nominal for p in params}
+    x = np.array([p.to_x(p.nominal) for p in params])
+    b = Fit((), params, nominal, 0.0, 0, 0, np.zeros(0), np.zeros((0, 0)), x)
+    fb = s.runner.run(build_model(net, params, nominal, ()))
+    # the truth: the palmar pad 3% softer than b's nominal (a prior b may re-fit)
+    fa = s.runner.run(build_model(net, params, {**nominal, 'palmar_modulus': 0.97}, ()))
+    jac = ex.param_jacobian(net, b, s, fb)
+    p = len(params)
+    unbounded = np.full(p, np.inf)
+    free = ex.Refit(jac, np.zeros((p, p)), -unbounded, unbounded)
+    held = ex.Refit(jac, 1e6 * np.eye(p), -unbounded, unbounded)
+    # the palmar modulus at its lower bound: it may only grow
+    lower = np.where([q.name == 'palmar_modulus' for q in params], -1e-12, -np.inf)
+    at_bound = ex.Refit(jac, np.zeros((p, p)), lower, unbounded)
+    plain = ex.separation_beyond(fa, fb, s)
+    assert plain > 20.0
+    assert ex.separation_beyond(fa, fb, s, free) < 0.02 * plain
+    assert ex.separation_beyond(fa, fb, s, held) == pytest.approx(plain, rel=1e-3)
+    assert ex.separation_beyond(fa, fb, s, at_bound) > 0.5 * plain
+    # three repeats of the session: three times the chi-square, but for the discrepancy's
+    # prior, which weighs less beside three times the points
+    assert 0.99 * 3 * plain < ex.separation_beyond(fa, fb, s, times=3) <= 3 * plain
 
 
 def test_repeated_protocol() -> None:

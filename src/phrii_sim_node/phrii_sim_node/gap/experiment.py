@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import lsq_linear
 
 from ..core.anatomy import personalise
-from ..core.errors import SolverError
+from ..core.errors import ConfigError, SolverError
 from ..core.model import compile_model
 from ..core.network import Network
 from ..io import session as ses
@@ -263,21 +264,112 @@ def repeated(protocol: ses.Protocol, times: int) -> ses.Protocol:
     return replace(protocol, segments=protocol.segments * times)
 
 
-def separation_beyond(fa: FloatArray, fb: FloatArray, s: Session, scale: float = 1.0) -> float:
-    """Chi-square of prediction ``fb`` against ``fa`` as if a were the truth, with the
-    calibration and the discrepancy term (at its prior, times ``scale``) profiled out:
-    what a smooth model-form error could not take up of their difference."""
+def param_jacobian(net: Network, f: Fit, s: Session, pred: FloatArray) -> FloatArray:
+    """(3n, p) derivative of the residuals z of a session at the points of ``s`` with
+    respect to ``f``'s fitted parameters (transformed; forward differences, as
+    :func:`fit.finish`), ``pred`` its prediction there. A parameter whose step the solver
+    cannot run gets a zero column (it is not re-fitted)."""
+    cols = []
+    for j, q in enumerate(f.params):
+        x = f.x.copy()
+        h = 1e-4 * max(1.0, abs(float(x[j])))
+        h = -h if x[j] + h > q.to_x(q.upper) else h
+        x[j] += h
+        values = {p.name: p.from_x(float(v)) for p, v in zip(f.params, x, strict=True)}
+        try:
+            ph = s.runner.run(build_model(net, f.params, values, f.effects))
+        except (SolverError, ConfigError):
+            cols.append(np.zeros(3 * s.points.n))
+            continue
+        cols.append(-((ph - pred) / s.points.sigma).reshape(-1) / h)
+    return np.column_stack(cols) if cols else np.zeros((3 * s.points.n, 0))
+
+
+def information(f: Fit) -> FloatArray:
+    """(p, p) R with ``||R d||^2`` the tempered chi-square the sessions so far add when
+    ``f``'s fitted parameters move by ``d`` (transformed; their calibration re-fitted,
+    linearised about the fit): what holds the parameters where those sessions put them."""
+    p = len(f.params)
+    jp, jc = f.jac[:, :p], f.jac[:, p:]
+    if jc.shape[1]:
+        q, _ = np.linalg.qr(jc)
+        jp = jp - q @ (q.T @ jp)
+    # tempered by the fit's own misfit, as the evidence is (discrepancy.tempered_evidence)
+    phi = disc.dispersion(f.chi2, f.n_res, f.k)
+    return np.asarray(np.linalg.qr(jp, mode='r')) / math.sqrt(phi)
+
+
+@dataclass
+class Refit:
+    """What lets an explanation follow another's prediction in a new session: its
+    parameters' Jacobian there (:func:`param_jacobian`), the hold of the sessions so far
+    on them (:func:`information`) and their room to their bounds (transformed)."""
+
+    jac: FloatArray
+    info: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+
+
+def refit_of(net: Network, f: Fit, s: Session, pred: FloatArray) -> Refit:
+    lo = np.array([q.to_x(q.lower) for q in f.params]) - f.x[: len(f.params)]
+    hi = np.array([q.to_x(q.upper) for q in f.params]) - f.x[: len(f.params)]
+    # a parameter at its bound may not move past it (a tiny open interval for the solver)
+    lo, hi = np.minimum(lo, -1e-12), np.maximum(hi, 1e-12)
+    return Refit(param_jacobian(net, f, s, pred), information(f), lo, hi)
+
+
+def separation_beyond(
+    fa: FloatArray, fb: FloatArray, s: Session, rb: Refit | None = None, times: int = 1
+) -> float:
+    """Chi-square of prediction ``fb`` against ``fa`` as if a were the truth, on a session
+    of ``s`` run ``times`` times in a row, with the calibration and the discrepancy term
+    (at its prior) profiled out: what a smooth model-form error could not take up of their
+    difference. With ``rb``, ``b``'s own fitted parameters are re-fitted too, inside their
+    bounds, the sessions so far holding them (linearised): without it a session is sized
+    for a difference the priors then absorb."""
     pts = replace(s.points, y=fa)
-    r0 = ((fa - fb) / pts.sigma).reshape(-1)
-    a = np.column_stack([design_of(pts, fb), disc.basis([replace(s, points=pts)], scale)])
-    nd = a.shape[1] - N_CAL
-    prior = np.zeros((nd, a.shape[1]))
-    prior[:, N_CAL:] = np.eye(nd)
-    aa = np.vstack([a, prior])
-    bb = np.concatenate([r0, np.zeros(nd)])
-    c, *_ = np.linalg.lstsq(aa, -bb, rcond=None)
+    w = math.sqrt(times)  # the repeats' residuals weigh times over the sessions so far
+    r0 = w * ((fa - fb) / pts.sigma).reshape(-1)
+    a_disc = w * disc.basis([replace(s, points=pts)], 1.0)
+    n3 = len(r0)
+    rb = rb or Refit(np.zeros((n3, 0)), np.zeros((0, 0)), np.zeros(0), np.zeros(0))
+    p, nd = rb.jac.shape[1], a_disc.shape[1]
+    a = np.column_stack([w * rb.jac, w * design_of(pts, fb), a_disc])
+    held = np.zeros((p + nd, a.shape[1]))
+    held[:p, :p] = rb.info
+    held[p:, p + N_CAL :] = np.eye(nd)
+    aa = np.vstack([a, held])
+    bb = np.concatenate([r0, np.zeros(p + nd)])
+    if p:
+        free = np.full(a.shape[1] - p, np.inf)
+        c = lsq_linear(aa, -bb, bounds=(np.r_[rb.lower, -free], np.r_[rb.upper, free])).x
+    else:
+        c = np.linalg.lstsq(aa, -bb, rcond=None)[0]
     r = bb + aa @ c
     return float(r @ r)
+
+
+def pair_separations(
+    every: Sequence[str],
+    preds: Sequence[FloatArray],
+    s: Session,
+    refits: Sequence[Refit],
+    times: int = 1,
+) -> dict[str, float]:
+    """Each pair of explanations' :func:`separation_beyond`, each re-fitted, on a session
+    of ``s`` run ``times`` times: the smaller of the two directions (either may be the
+    truth), but against the last, :data:`NULL`, only with the effect as the truth (an
+    effect at 'off' is the null, so the other direction is no test)."""
+    out = {}
+    last = len(every) - 1
+    for i in range(len(every)):
+        for j in range(i + 1, len(every)):
+            sep = separation_beyond(preds[i], preds[j], s, refits[j], times)
+            if j != last or every[j] != NULL:
+                sep = min(sep, separation_beyond(preds[j], preds[i], s, refits[i], times))
+            out[f'{every[i]} / {every[j]}'] = sep
+    return out
 
 
 def segment_table(
@@ -383,11 +475,12 @@ def next_session(
 ) -> Proposal:
     """After a model-form error: the menu protocol that best separates the leading
     candidates (:func:`leading`) from each other and from the baseline + discrepancy
-    (worst pair counts, per second of session; each pair's separation with the calibration
-    and the discrepancy profiled out, :func:`separation_beyond`), under each one's fitted
-    model and safe under every one of them (:func:`unsafe_under`); repeated until the worst
-    pair reaches :data:`TARGET_CHI2`, within :data:`MAX_SESSION_S`. ``given``: the
-    subject's measurements already in the model (:func:`unexplained`)."""
+    (worst pair counts; each pair's separation with the calibration, the discrepancy and
+    the explanation's own fitted parameters re-fitted, :func:`pair_separations`), under
+    each one's fitted model and safe under every one of them (:func:`unsafe_under`);
+    repeated until the worst pair reaches :data:`TARGET_CHI2`, within
+    :data:`MAX_SESSION_S`: the shortest that reaches it, else the most separating.
+    ``given``: the subject's measurements already in the model (:func:`unexplained`)."""
     lead = leading(res)
     names = [c.effect for c in lead]
     safe_deg = math.degrees(SAFE_TURN_RAD)
@@ -407,16 +500,15 @@ def next_session(
     scored = []
     safe, unsafe = safe_menu(net, sessions, every, fits)
     for desc, prot, s, preds in safe:
-        pairs = {
-            f'{every[i]} / {every[j]}': separation_beyond(preds[i], preds[j], s)
-            for i in range(len(every))
-            for j in range(i + 1, len(every))
-        }
+        refits = [refit_of(net, f, s, pr) for f, pr in zip(fits, preds, strict=True)]
+        most = int(MAX_SESSION_S // prot.duration)
+        # the fewest repeats whose worst pair reaches the target, else the most allowed
+        for times in range(1, max(most, 1) + 1):
+            pairs = pair_separations(every, preds, s, refits, times)
+            if min(pairs.values()) >= TARGET_CHI2:
+                break
         worst = min(pairs.values())
-        times = int(
-            np.clip(math.ceil(TARGET_CHI2 / max(worst, 1e-9)), 1, MAX_SESSION_S // prot.duration)
-        )
-        scored.append((worst * times, worst / prot.duration, desc, prot, times, pairs))
+        scored.append((worst, worst / (times * prot.duration), desc, prot, times, pairs))
     base = {
         'explanations': every,
         'not_proposed': unsafe,
@@ -473,11 +565,12 @@ def next_session(
     reps = f', {times} times in a row' if times > 1 else ''
     reason = (
         f'Of {len(scored)} safe experiments of the menu it separates every pair of the '
-        f'explanations ({", ".join(every)}) best per second{reps}: the worst pair by '
+        f'explanations ({", ".join(every)}) soonest{reps}: the worst pair by '
         f'{sep:.0f} chi-square units (a decision needs {BIC_MARGIN:g}; sized for '
-        f'{TARGET_CHI2:g} within {MAX_SESSION_S:.0f} s), with the calibration and the '
-        'discrepancy term profiled out, so that a smooth model-form error cannot take up the '
-        'difference.'
+        f'{TARGET_CHI2:g} within {MAX_SESSION_S:.0f} s), with the calibration, the '
+        "discrepancy term and each explanation's own priors and effect re-fitted (the "
+        'sessions so far holding them), so that neither a smooth model-form error nor the '
+        'priors can take up the difference.'
     )
     return Proposal(
         prot,
@@ -489,7 +582,7 @@ def next_session(
             'duration_s': prot.duration,
             'repeats': times,
             'separation_chi2': sep,
-            'pair_separation_chi2': {k: v * times for k, v in pairs.items()},
+            'pair_separation_chi2': pairs,
             'yaml': 'next_experiment.yaml',
             'csv': 'next_experiment.csv',
             'alternatives': alternatives,
