@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 from phrii_sim_node.cli import gap as cli
 from phrii_sim_node.core.model import compile_model
+from phrii_sim_node.gap import catalogue
 from phrii_sim_node.gap import discrepancy as disc
 from phrii_sim_node.gap import experiment as ex
 from phrii_sim_node.gap.fit import Fit, build_model, prior_params
 from phrii_sim_node.gap.synth import protocol_named
+from phrii_sim_node.gap.workflow import Result, fit_variant
 from phrii_sim_node.io.config import default_model_config, load_network
 from phrii_sim_node.io.yamlio import dump_yaml, load_yaml
 
@@ -73,6 +75,32 @@ def test_separation_with_the_explanation_refitted() -> None:
     # three repeats of the session: three times the chi-square, but for the discrepancy's
     # prior, which weighs less beside three times the points
     assert 0.99 * 3 * plain < ex.separation_beyond(fa, fb, s, times=3) <= 3 * plain
+
+
+def test_nothing_leads_proposes_the_session_that_would_show_the_catalogue() -> None:
+    """With no candidate to separate, the proposal is the menu session that would show
+    the most catalogue effects at an ordinary magnitude beyond the re-fitted priors."""
+    net = load_network(default_model_config())
+    bag = Path(__file__).resolve().parents[2] / 'bags' / 'gap' / 'stiffening_session'
+    sessions = cli.load_sessions(net, [str(bag)])
+    base = fit_variant(net, sessions, (), {}, None, 12)
+    res = Result(base, base, [], [], [], 0.0, outcome='model_form_error')
+    prop = ex.next_session(net, sessions, res)
+    ne = prop.summary
+    assert prop.protocol is not None and ne['mode'] == 'explore'
+    seps = ne['effect_separation_chi2']
+    assert sorted(seps) == sorted(catalogue.names())
+    shown = [e for e, v in seps.items() if v >= ex.TARGET_CHI2]
+    assert shown and all(e in ne['description'] for e in shown)
+    # the most effects shown of every alternative; of those that show as many, the shortest
+    alts = ne['alternatives']
+    assert len(shown) == max(a['effects_shown'] for a in alts)
+    ties = [a['duration_s'] for a in alts if a['effects_shown'] == len(shown)]
+    assert ne['duration_s'] == pytest.approx(min(ties)) and ne['duration_s'] <= ex.MAX_SESSION_S
+    # what each effect, and the current model, predict in its telling step
+    names = [t['name'] for t in ne['explanation_tests']]
+    assert names == [*catalogue.names(), ex.NULL]
+    assert ne['predictions'] and ex.NULL in ne['predictions'][0]['predicted_change']
 
 
 def test_repeated_protocol() -> None:

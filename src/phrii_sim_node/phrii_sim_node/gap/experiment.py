@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +33,7 @@ from .data import Relative, make_points, model_times
 from .fit import (
     N_CAL,
     Fit,
+    Param,
     Session,
     build_model,
     calibrate,
@@ -45,7 +46,7 @@ from .runner import TURN_LIMIT_RAD, Runner, turned_over
 from .synth import measured_anatomy
 from .truth.subject import draw_subject, subject_doc, subject_network
 from .truth.winkler import WinklerTruth
-from .workflow import BIC_MARGIN, LEAD, SHARE, Candidate, Result, fit_variant
+from .workflow import BIC_MARGIN, LEAD, SHARE, Candidate, Result, fit_variant, params_for
 
 FloatArray = NDArray[np.float64]
 
@@ -110,7 +111,28 @@ def menu() -> list[tuple[str, ses.Protocol]]:
     return out
 
 
-def _predict(net: Network, f: Fit, s: Session) -> np.ndarray:
+class Variant(Protocol):
+    """What a prediction needs of a model variant: a :class:`fit.Fit`, or the baseline
+    with an effect at a magnitude (:class:`Ordinary`)."""
+
+    @property
+    def params(self) -> list[Param]: ...
+    @property
+    def values(self) -> dict[str, float]: ...
+    @property
+    def effects(self) -> tuple[str, ...]: ...
+
+
+@dataclass(frozen=True)
+class Ordinary:
+    """The current fit with one catalogue effect switched on at an ordinary magnitude."""
+
+    params: list[Param]
+    values: dict[str, float]
+    effects: tuple[str, ...]
+
+
+def _predict(net: Network, f: Variant, s: Session) -> np.ndarray:
     return s.runner.run(build_model(net, f.params, f.values, f.effects))
 
 
@@ -147,7 +169,7 @@ def noise_and_rate(sessions: list[Session]) -> tuple[FloatArray, float]:
 
 
 def safe_menu(
-    net: Network, sessions: list[Session], names: Sequence[str], fits: Sequence[Fit]
+    net: Network, sessions: list[Session], names: Sequence[str], fits: Sequence[Variant]
 ) -> tuple[list[tuple[str, ses.Protocol, Session, list[FloatArray]]], list[dict[str, Any]]]:
     """The menu's protocols at the sessions' noise and mocap rate, each with the design
     points and every explanation's (``names``, ``fits``) predicted outputs there; and
@@ -470,6 +492,132 @@ def unexplained(given: Collection[str]) -> str:
     )
 
 
+def ordinary(net: Network, base: Fit, effect: str) -> Ordinary:
+    """The current fit ``base`` with ``effect`` on at an ordinary magnitude: the centre
+    of :data:`catalogue.SYNTH_RANGES` (geometric for a parameter fitted in log), the
+    priors it replaces (:data:`fit.REPLACES`) at their nominal."""
+    params = params_for(net, (effect,))
+    values = {p.name: base.values.get(p.name, p.nominal) for p in params if p.effect is None}
+    for p, (lo, hi) in catalogue.SYNTH_RANGES[effect].items():
+        log = catalogue.TRANSFORM[effect][p] == 'log'
+        values[f'{effect}.{p}'] = math.sqrt(lo * hi) if log else 0.5 * (lo + hi)
+    return Ordinary(params, values, (effect,))
+
+
+def explore(net: Network, sessions: list[Session], res: Result) -> Proposal:
+    """When no candidate leads (none clears the evidence margin): the menu protocol that
+    would show the most catalogue effects at an ordinary magnitude (:func:`ordinary`)
+    against the current model with its priors re-fitted and the discrepancy profiled
+    out, each by :data:`TARGET_CHI2` (:func:`separation_beyond`); of equals, the
+    shorter, then the larger total (each capped at the target). Safe under the current
+    model and every such effect. Its ``protocol`` is None when no protocol of the menu
+    shows any effect by the evidence margin."""
+    base = res.baseline
+    effects = list(catalogue.names())
+    every = [*effects, NULL]
+    variants: list[Variant] = [*(ordinary(net, base, e) for e in effects), base]
+    safe, unsafe = safe_menu(net, sessions, every, variants)
+    scored = []
+    for desc, prot, s, preds in safe:
+        refit = refit_of(net, base, s, preds[-1])
+        # the fewest repeats that show the most effects within MAX_SESSION_S
+        best: tuple[int, int, dict[str, float]] = (-1, 0, {})
+        for times in range(1, max(int(MAX_SESSION_S // prot.duration), 1) + 1):
+            seps = {
+                e: separation_beyond(p, preds[-1], s, refit, times)
+                for e, p in zip(effects, preds[:-1], strict=True)
+            }
+            count = sum(v >= TARGET_CHI2 for v in seps.values())
+            if count > best[0]:
+                best = (count, times, seps)
+            if count == len(effects):
+                break
+        n, times, seps = best
+        total = sum(min(v, TARGET_CHI2) for v in seps.values())
+        scored.append((n, times * prot.duration, total, desc, prot, times, seps))
+    scored.sort(key=lambda x: (-x[0], x[1], -x[2]))
+    base_summary: dict[str, Any] = {
+        'mode': 'explore',
+        'explanations': every,
+        'not_proposed': unsafe,
+        'safe_rotation_deg': math.degrees(SAFE_TURN_RAD),
+        'max_duration_s': MAX_SESSION_S,
+        'needed_chi2': BIC_MARGIN,
+        'target_chi2': TARGET_CHI2,
+        'alternatives': [
+            {
+                'description': d,
+                'effects_shown': n,
+                'repeats': k,
+                'duration_s': dur,
+                'effect_separation_chi2': seps,
+            }
+            for n, dur, _, d, _, k, seps in scored
+        ],
+    }
+    if not scored or max(max(x[6].values()) for x in scored) < BIC_MARGIN:
+        return Proposal(None, base_summary)
+    shown_n, _, _, desc, one, times, seps = scored[0]
+    prot = repeated(one, times)
+    s = design_points(net, prot, *noise_and_rate(sessions))
+    preds = [_predict(net, v, s) for v in variants]
+    preds[-1] = with_term(preds[-1], discrepancy_of(base, sessions), s)
+    rows = segment_table(prot, s, dict(zip(every, preds, strict=True)))
+    rows = [r for r in rows if r['segment'] < len(one.segments)]  # one repetition's
+    shown = [e for e in effects if seps[e] >= TARGET_CHI2]
+    tests = [
+        {
+            'name': e,
+            'params': {k.split('.', 1)[1]: x for k, x in v.values.items() if k.startswith(e + '.')},
+            'telling_segment': _telling(rows, e),
+            'confirmed_if': f'the sessions analysed together name {e}',
+            'rejected_if': (
+                'the measured change in its telling step lies beyond 3 standard errors '
+                f"of {e}'s prediction, or the joint analysis names another effect"
+            ),
+        }
+        for e, v in zip(effects, variants[:-1], strict=True)
+    ]
+    tests.append(
+        {
+            'name': NULL,
+            'params': {},
+            'telling_segment': _telling(rows, NULL),
+            'confirmed_if': 'the sessions analysed together still name no effect',
+            'rejected_if': 'the joint analysis names an effect',
+        }
+    )
+    reps = f', {times} times in a row' if times > 1 else ''
+    weakest = min((seps[e] for e in shown), default=max(seps.values()))
+    why = (
+        'No candidate clears the evidence margin, so there is no leading explanation to '
+        f'separate: of {len(scored)} safe experiments of the menu this one{reps} would show '
+        f'the most of the catalogue effects at an ordinary magnitude ({shown_n} of '
+        f'{len(effects)}: {", ".join(shown) or "none by the target"}) against the current '
+        f'model, each by at least {TARGET_CHI2:g} chi-square units with its priors '
+        're-fitted (the sessions so far holding them) and the discrepancy term and the '
+        'calibration profiled out.'
+    )
+    return Proposal(
+        prot,
+        {
+            **base_summary,
+            'description': f'Run: {desc}{reps} ({prot.duration:.0f} s; would show '
+            f'{", ".join(shown) or "the strongest catalogue effect"} at an ordinary '
+            'magnitude).',
+            'why': why,
+            'duration_s': prot.duration,
+            'repeats': times,
+            'separation_chi2': weakest,
+            'effect_separation_chi2': seps,
+            'yaml': 'next_experiment.yaml',
+            'csv': 'next_experiment.csv',
+            'predictions': rows,
+            'explanation_tests': tests,
+        },
+    )
+
+
 def next_session(
     net: Network, sessions: list[Session], res: Result, given: Collection[str] = ()
 ) -> Proposal:
@@ -484,11 +632,18 @@ def next_session(
     lead = leading(res)
     names = [c.effect for c in lead]
     safe_deg = math.degrees(SAFE_TURN_RAD)
+    if not lead or lead[0].evidence <= BIC_MARGIN:
+        # nothing leads: the session that would show the catalogue's effects instead
+        found = explore(net, sessions, res)
+        if found.protocol is not None:
+            return found
     if not lead:
         return Proposal(
             None,
             {
-                'description': unexplained(given),
+                'description': unexplained(given)
+                + ' No session of the menu would show a catalogued effect at an ordinary '
+                'magnitude by the evidence margin either.',
                 'explanations': [NULL],
                 'alternatives': [],
                 'not_proposed': [],
