@@ -249,7 +249,8 @@ def leading(res: Result) -> list[Candidate]:
     every other that keeps it from leading (within :data:`LEAD` of it and predictive
     beyond the discrepancy held out, as the lead gate counts them), at most
     :data:`EXPLAIN_MAX`; none if no candidate lowers the tempered misfit at all. A best
-    below the evidence margin is kept: the session is to add the power it lacks."""
+    below the evidence margin is kept (:func:`next_session` explores first, and separates
+    them only when no session of the menu would show an effect)."""
     if not res.rounds:
         return []
     cands = sorted(
