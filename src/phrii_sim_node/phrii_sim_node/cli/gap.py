@@ -48,7 +48,13 @@ from ..gap.synth import (
     write_synthetic,
 )
 from ..gap.truth.subject import draw_subject, subject_doc
-from ..gap.workflow import Options, analyse, anatomy_sensitivity, withdraw_anatomy_fragile
+from ..gap.workflow import (
+    Options,
+    alternatives,
+    analyse,
+    anatomy_sensitivity,
+    withdraw_anatomy_fragile,
+)
 from ..io.background import Background
 from ..io.config import default_model_config, load_anatomy, load_network
 from ..io.errors import BagError, one_line
@@ -154,7 +160,11 @@ def _run(args: argparse.Namespace, figures: Background | None) -> int:
         measured = [k for k, v in (('anatomy', args.anatomy), ('map', args.map)) if v]
         if subject is not None and anat.layers:
             measured.append('layers')
-        nxt = next_session(net, sessions, res, measured)
+        # the baseline of a recheck that withdrew a name: a rival the session separates
+        alts = alternatives(
+            net, configured, anat if subject is not None else None, sessions, res, opts
+        )
+        nxt = next_session(net, sessions, res, measured, alts)
     if nxt is not None:
         extra['next_experiment'] = nxt.summary
         if nxt.protocol is not None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -169,21 +169,27 @@ def noise_and_rate(sessions: list[Session]) -> tuple[FloatArray, float]:
 
 
 def safe_menu(
-    net: Network, sessions: list[Session], names: Sequence[str], fits: Sequence[Variant]
+    net: Network,
+    sessions: list[Session],
+    names: Sequence[str],
+    fits: Sequence[Variant],
+    nets: Sequence[Network] | None = None,
 ) -> tuple[list[tuple[str, ses.Protocol, Session, list[FloatArray]]], list[dict[str, Any]]]:
     """The menu's protocols at the sessions' noise and mocap rate, each with the design
     points and every explanation's (``names``, ``fits``) predicted outputs there; and
     those not proposed (:func:`unsafe_under`): an experiment in which an explanation turns
     the attachment over would take the plate off such a hand (a 5 kN/m series compliance
     on another hand made 'vary moment at 2 N' the best separation, 1.3e7, by one rival
-    turning over). A protocol the solver cannot run under an explanation is left out."""
+    turning over). A protocol the solver cannot run under an explanation is left out.
+    ``nets``: each explanation's network (``net`` for every one if None)."""
     noise, rate = noise_and_rate(sessions)
+    nets = list(nets) if nets is not None else [net] * len(fits)
     ok = []
     unsafe: list[dict[str, Any]] = []
     for desc, prot in menu():
         try:
             s = design_points(net, prot, noise, rate)
-            preds = [_predict(net, f, s) for f in fits]
+            preds = [_predict(n, f, s) for n, f in zip(nets, fits, strict=True)]
         except SolverError:
             continue
         why = unsafe_under(names, preds)
@@ -379,15 +385,20 @@ def pair_separations(
     s: Session,
     refits: Sequence[Refit],
     times: int = 1,
+    baselines: Collection[str] = (),
 ) -> dict[str, float]:
     """Each pair of explanations' :func:`separation_beyond`, each re-fitted, on a session
     of ``s`` run ``times`` times: the smaller of the two directions (either may be the
     truth), but against the last, :data:`NULL`, only with the effect as the truth (an
-    effect at 'off' is the null, so the other direction is no test)."""
+    effect at 'off' is the null, so the other direction is no test). Two of the
+    ``baselines`` (the null and another baseline, :func:`workflow.alternatives`) are no
+    pair: either names no effect."""
     out = {}
     last = len(every) - 1
     for i in range(len(every)):
         for j in range(i + 1, len(every)):
+            if every[i] in baselines and (every[j] in baselines or every[j] == NULL):
+                continue
             sep = separation_beyond(preds[i], preds[j], s, refits[j], times)
             if j != last or every[j] != NULL:
                 sep = min(sep, separation_beyond(preds[j], preds[i], s, refits[i], times))
@@ -620,7 +631,11 @@ def explore(net: Network, sessions: list[Session], res: Result) -> Proposal:
 
 
 def next_session(
-    net: Network, sessions: list[Session], res: Result, given: Collection[str] = ()
+    net: Network,
+    sessions: list[Session],
+    res: Result,
+    given: Collection[str] = (),
+    rechecked: Mapping[str, tuple[Network, Fit]] | None = None,
 ) -> Proposal:
     """After a model-form error: the menu protocol that best separates the leading
     candidates (:func:`leading`) from each other and from the baseline + discrepancy
@@ -629,7 +644,10 @@ def next_session(
     each one's fitted model and safe under every one of them (:func:`unsafe_under`);
     repeated until the worst pair reaches :data:`TARGET_CHI2`, within
     :data:`MAX_SESSION_S`: the shortest that reaches it, else the most separating.
-    ``given``: the subject's measurements already in the model (:func:`unexplained`)."""
+    ``given``: the subject's measurements already in the model (:func:`unexplained`).
+    ``rechecked``: by recheck, the baseline that withdrew a leading name
+    (:func:`workflow.alternatives`), an explanation of its own: the session is to
+    separate the effect from it too."""
     lead = leading(res)
     names = [c.effect for c in lead]
     safe_deg = math.degrees(SAFE_TURN_RAD)
@@ -651,16 +669,24 @@ def next_session(
                 'safe_rotation_deg': safe_deg,
             },
         )
-    every = [*names, NULL]
-    fits = [*(c.fit for c in lead), res.baseline]
+    # the baseline of the recheck that withdrew a leading name: a rival explanation
+    others = [
+        (f'the baseline {what}', e, *rechecked[what])
+        for e, what in res.withdrawn
+        if e in names and rechecked and what in rechecked
+    ]
+    withdrawn_by = {alt: e for alt, e, *_ in others}
+    every = [*names, *(o[0] for o in others), NULL]
+    fits = [*(c.fit for c in lead), *(o[3] for o in others), res.baseline]
+    nets = [*(net for _ in lead), *(o[2] for o in others), net]
     scored = []
-    safe, unsafe = safe_menu(net, sessions, every, fits)
+    safe, unsafe = safe_menu(net, sessions, every, fits, nets)
     for desc, prot, s, preds in safe:
-        refits = [refit_of(net, f, s, pr) for f, pr in zip(fits, preds, strict=True)]
+        refits = [refit_of(n, f, s, pr) for n, f, pr in zip(nets, fits, preds, strict=True)]
         most = int(MAX_SESSION_S // prot.duration)
         # the fewest repeats whose worst pair reaches the target, else the most allowed
         for times in range(1, max(most, 1) + 1):
-            pairs = pair_separations(every, preds, s, refits, times)
+            pairs = pair_separations(every, preds, s, refits, times, withdrawn_by)
             if min(pairs.values()) >= TARGET_CHI2:
                 break
         worst = min(pairs.values())
@@ -694,28 +720,35 @@ def next_session(
     sep, _, desc, one, times, pairs = scored[0]
     prot = repeated(one, times)
     s = design_points(net, prot, *noise_and_rate(sessions))
-    preds = [_predict(net, f, s) for f in fits]
+    preds = [_predict(n, f, s) for n, f in zip(nets, fits, strict=True)]
     # the null as the sessions so far fitted it: the baseline and its discrepancy term
     preds[-1] = with_term(preds[-1], discrepancy_of(res.baseline, sessions), s)
     rows = segment_table(prot, s, dict(zip(every, preds, strict=True)))
     rows = [r for r in rows if r['segment'] < len(one.segments)]  # one repetition's
     tests = []
     for e, f in zip(every, fits, strict=True):
+        if e in withdrawn_by:
+            what = e.removeprefix('the baseline ')
+            confirmed = f'the sessions analysed together still do not name {withdrawn_by[e]} {what}'
+            rejected = f'the joint analysis names {withdrawn_by[e]} {what} too'
+        else:
+            confirmed = (
+                f'the sessions analysed together name {e}'
+                if e != NULL
+                else 'the sessions analysed together still name no effect, each '
+                'candidate explaining as little of the new session as of the first'
+            )
+            rejected = (
+                'the measured change in its telling step lies beyond 3 standard errors '
+                f"of {e}'s prediction, or the joint analysis names another effect"
+            )
         tests.append(
             {
                 'name': e,
-                'params': f.effect_params(e) if e != NULL else {},
+                'params': f.effect_params(e) if e in names else {},
                 'telling_segment': _telling(rows, e),
-                'confirmed_if': (
-                    f'the sessions analysed together name {e}'
-                    if e != NULL
-                    else 'the sessions analysed together still name no effect, each '
-                    'candidate explaining as little of the new session as of the first'
-                ),
-                'rejected_if': (
-                    'the measured change in its telling step lies beyond 3 standard errors '
-                    f"of {e}'s prediction, or the joint analysis names another effect"
-                ),
+                'confirmed_if': confirmed,
+                'rejected_if': rejected,
             }
         )
     reps = f', {times} times in a row' if times > 1 else ''

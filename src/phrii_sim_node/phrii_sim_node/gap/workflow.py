@@ -148,6 +148,8 @@ class Result:
     outcome: str = 'fits'  # named | ambiguous | fits | model_form_error
     picked: bool = False
     memory: dict[str, Any] = field(default_factory=dict)  # the creep test (gap.memory)
+    # (effect, the recheck that withdrew it: WIDER or anatomy_draw(k)), in order
+    withdrawn: list[tuple[str, str]] = field(default_factory=list)
 
 
 # -------------------------------------------------------------- conditions and disagreement
@@ -1027,7 +1029,7 @@ def withdraw_fragile(res: Result, checks: list[tuple[dict[str, Any], str]]) -> R
     what was named after it, withdrawn (:func:`withdraw`)."""
     fragile = fragile_names(checks, res)
     first = next((e for e in res.selected if e in fragile), None)
-    return res if first is None else withdraw(res, first, fragile[first])
+    return res if first is None else withdraw(res, first, *fragile[first])
 
 
 def sensitivity(
@@ -1051,6 +1053,8 @@ def sensitivity(
 
 
 WIDER = 'with wider priors'  # how the widened-prior recheck names itself
+#: what a recheck judges, by whether it judges the share
+GATES = {True: 'evidence and share gates', False: 'evidence gate'}
 ANATOMY_DRAWS = 2  # draws of the anatomy's measurement error in its sensitivity check
 ANATOMY_SEED = 20261217
 
@@ -1062,14 +1066,46 @@ def anatomy_sensitivity(
     from :data:`ANATOMY_DRAWS` draws of the anatomy's stated measurement error (``net``:
     the network before personalising), judged as :func:`sensitivity` judges: would the
     outcome change if the anatomy were off by its error?"""
-    rng = np.random.default_rng(ANATOMY_SEED)
-    draws = []
-    for k in range(ANATOMY_DRAWS):
-        variant = personalise(net, perturbed(anat, rng))
-        what = anatomy_draw(k)
-        draws.append(recheck(variant, sessions, res, opts, 1.0, what))
+    draws = [
+        recheck(variant, sessions, res, opts, 1.0, anatomy_draw(k), share=False)
+        for k, variant in enumerate(anatomy_variants(net, anat))
+    ]
     changes = [c for d in draws for c in d['changes']]
     return {'draws': draws, 'outcome_changes': bool(changes), 'changes': changes}
+
+
+def anatomy_variants(net: Network, anat: Anatomy) -> list[Network]:
+    """The subject's networks of :func:`anatomy_sensitivity`'s draws (``net``: the network
+    before personalising), the same on every call."""
+    rng = np.random.default_rng(ANATOMY_SEED)
+    return [personalise(net, perturbed(anat, rng)) for _ in range(ANATOMY_DRAWS)]
+
+
+def alternatives(
+    analysed: Network,
+    configured: Network,
+    anat: Anatomy | None,
+    sessions: list[Session],
+    res: Result,
+    opts: Options,
+) -> dict[str, tuple[Network, Fit]]:
+    """For each recheck that withdrew a name (:attr:`Result.withdrawn`), the baseline it
+    refitted, by what it varied: on the ``analysed`` network with the priors widened
+    (:data:`WIDER`), or on an anatomy draw's network (:func:`anatomy_variants` of the
+    ``configured`` one and the measured ``anat``). The next session is to separate the
+    withdrawn effect from it."""
+    out: dict[str, tuple[Network, Fit]] = {}
+    start = res.baseline.values
+    for _, what in res.withdrawn:
+        if what == WIDER:
+            f = fit_variant(analysed, sessions, (), start, None, opts.baseline_nfev, WIDEN)
+            out[what] = (analysed, f)
+        elif anat is not None:
+            for k, variant in enumerate(anatomy_variants(configured, anat)):
+                if anatomy_draw(k) == what:
+                    f = fit_variant(variant, sessions, (), start, None, opts.baseline_nfev)
+                    out[what] = (variant, f)
+    return out
 
 
 def anatomy_draw(k: int) -> str:
@@ -1084,26 +1120,29 @@ def withdraw_anatomy_fragile(res: Result, check: dict[str, Any]) -> Result:
     return withdraw_fragile(res, draws)
 
 
-def fragile_names(checks: list[tuple[dict[str, Any], str]], res: Result) -> dict[str, str]:
+def fragile_names(
+    checks: list[tuple[dict[str, Any], str]], res: Result
+) -> dict[str, tuple[str, str]]:
     """The named effects that a recheck (:func:`recheck`'s 'effects', with what it varied)
-    no longer qualifies: {effect: why}. Such a name rests on the priors or the anatomy
-    being more exact than they are known. On 55 sessions of other hands, their anatomy
-    measured (suites 9300-10155: this rule's calibration, docs/gap.md), the two wrong
-    first names failed a recheck (stiffening on a null, 9401: both anatomy draws; strap
-    elasticity for series compliance, 10152: the widened priors) and none of the 20
-    right ones did."""
-    out: dict[str, str] = {}
+    no longer qualifies: {effect: (why, what)}. Such a name rests on the priors or the
+    anatomy being more exact than they are known. The rechecks were set on 55 sessions of
+    other hands, their anatomy measured (suites 9300-10155, docs/gap.md): the two wrong
+    first names there failed one (stiffening on a null, 9401: both anatomy draws;
+    strap elasticity for series compliance, 10152: the widened priors)."""
+    out: dict[str, tuple[str, str]] = {}
     for check, what in checks:
         for e, v in check.get('effects', {}).items():
             if e in res.selected and not v['still_qualifies'] and e not in out:
-                out[e] = f'not named {what}: it no longer clears the evidence and share gates'
+                gates = GATES[what == WIDER]
+                out[e] = (f'not named {what}: it no longer clears the {gates}', what)
     return out
 
 
-def withdraw(res: Result, effect: str, why: str) -> Result:
-    """``res`` with the named ``effect`` (and what was named after it) withdrawn: the
-    outcome then rests on what was named before it, or is ``model_form_error`` (or
-    ``fits``, by the baseline's misfit, as :func:`analyse` decides)."""
+def withdraw(res: Result, effect: str, why: str, what: str = '') -> Result:
+    """``res`` with the named ``effect`` (and what was named after it) withdrawn by the
+    recheck ``what``: the outcome then rests on what was named before it, or is
+    ``model_form_error`` (or ``fits``, by the baseline's misfit, as :func:`analyse`
+    decides)."""
     k = res.selected.index(effect)
     rounds = res.rounds[: k + 1]
     rnd = rounds[k]
@@ -1115,16 +1154,30 @@ def withdraw(res: Result, effect: str, why: str) -> Result:
     rnd.note = f'{effect} withdrawn: {why}'
     keep = res.selected[:k]
     out = Result(res.baseline, rnd.base, rounds, keep, [], res.gap_p, res.sensitivity)
+    out.withdrawn = [*res.withdrawn, (effect, what)]
     out.outcome = outcome_of(out)
     return out
 
 
 def recheck(
-    net: Network, sessions: list[Session], res: Result, opts: Options, widen: float, what: str
+    net: Network,
+    sessions: list[Session],
+    res: Result,
+    opts: Options,
+    widen: float,
+    what: str,
+    share: bool = True,
 ) -> dict[str, Any]:
     """The baseline and the leading candidates refitted on ``net`` (the analysed network or
     a variant of it) with the priors' ranges stretched by ``widen``, judged by the same
-    evidence and share gates; ``what`` names the variant in the changes it reports.
+    evidence and (``share``) share gates; ``what`` names the variant in the changes it
+    reports.
+
+    An anatomy draw is judged by the evidence alone: the draw is the measured anatomy off
+    by one more draw of its error, so it misfits by that error too, which no effect is to
+    explain; the question is whether the draw's baseline explains away what the effect
+    explained. Judged by the share as well, the draws withdrew six right names on the
+    suites 12100-17955 of other hands and no wrong one.
 
     A prior an effect replaces (:data:`fit.REPLACES`: the strap's stiffness, for strap
     elasticity) keeps its range in that effect's widened baseline: widened, it would be
@@ -1164,17 +1217,18 @@ def recheck(
             ref_w = base_w
         dbic = f.bic - ref_w.bic
         ev = disc.tempered_evidence(ref_w, f)
-        share = disc.share_of_misfit(ref_w, f)
+        shared = disc.share_of_misfit(ref_w, f)
         part = (first.share_disc, first.heldout_evidence_disc) if first else (0.0, 0.0)
-        still = bool(ev > BIC_MARGIN and (not fit_misfits(f) or share_ok(share, *part)))
+        gates = not share or not fit_misfits(f) or share_ok(shared, *part)
+        still = bool(ev > BIC_MARGIN and gates)
         out['effects'][e] = {
             'delta_bic': dbic,
             'tempered_evidence': ev,
-            'share_of_misfit': share,
+            'share_of_misfit': shared,
             'still_qualifies': still,
         }
         if e in res.selected and not still:
-            changes.append(f'{what} {e} no longer clears the evidence and share gates')
+            changes.append(f'{what} {e} no longer clears the {GATES[share]}')
         if e in res.selected:
             prefix = effects
     out['outcome_changes'] = bool(changes)
