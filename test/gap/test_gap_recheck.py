@@ -33,9 +33,18 @@ def test_a_name_the_anatomys_measurement_error_undoes_is_withdrawn(tmp_path: Pat
     ]
     assert rep['rounds'][0]['note'].startswith('tissue_strain_stiffening withdrawn: ')
     assert not (tmp_path / 'out' / 'augmented_model.yaml').exists()
-    # the next session separates it from the baseline with a discrepancy
+    # the next session separates it from the baseline with a discrepancy, and from the
+    # baseline on the draw that withdrew it
     nxt = rep['next_experiment']
     assert 'tissue_strain_stiffening' in nxt['description']
+    alt = 'the baseline with the anatomy off by its error (draw 1)'
+    assert nxt['explanations'] == ['tissue_strain_stiffening', alt, 'baseline + discrepancy']
+    assert sorted(nxt['pair_separation_chi2']) == [
+        'tissue_strain_stiffening / baseline + discrepancy',
+        f'tissue_strain_stiffening / {alt}',
+    ]
+    (test,) = [t for t in nxt['explanation_tests'] if t['name'] == alt]
+    assert 'still do not name tissue_strain_stiffening' in test['confirmed_if']
     assert (tmp_path / 'out' / 'next_experiment.yaml').exists()
     assert contract_errors(tmp_path / 'out' / 'report.json') == ''
 
