@@ -383,11 +383,11 @@ def noisy(net: Network) -> tuple[Model, un.Sources]:
 
 
 @pytest.mark.parametrize('torque', [-1.0, 0.8])
-def test_a_deferred_check_runs_one_source_at_a_time(
+def test_a_deferred_check_runs_one_solve_at_a_time(
     noisy: tuple[Model, un.Sources], torque: float, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Deferred, a refresh's three-point check runs in parts (``check_step``): a part per
-    source, its two solves, then the verdict. Every estimate until the last part says
+    solve, a source's two in turn, then the verdict. Every estimate until the last part says
     ``check_pending``, also those solved between the parts, and the verdict then is the one
     the check run whole gives at the refresh's operating point. A refresh during the parts
     drops them; a part that raises drops the check."""
@@ -415,12 +415,12 @@ def test_a_deferred_check_runs_one_source_at_a_time(
     u2 = model.inputs({**PRE, 'mcp_torque': torque + 1e-5})
     eq2 = solve_steady(model, u2, guess=eq, history=eq.history)
     est2 = estimate(model, eq2)
-    for k in range(n_src + 1):  # a part per source, then the verdict
+    for k in range(2 * n_src + 1):  # a part per solve, then the verdict
         assert prop.check_step()
-        assert len(solves) == 2 * min(k + 1, n_src)
+        assert len(solves) == min(k + 1, 2 * n_src)
         between = prop.update(eq2, est2)
         assert prop.sensitivity is sens  # no refresh: the same check goes on
-        if k < n_src:
+        if k < 2 * n_src:
             assert between.untrusted_because[0] == 'check_pending' and not between.trusted
             assert not between.departures
     assert not prop.check_pending and not prop.check_step()
