@@ -170,3 +170,44 @@ def test_a_valid_estimate_without_standard_deviations_says_why(uncertainty: str)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_reader_same_is_the_layout_of_the_reference() -> None:
+    """``Reader.same`` (runs of structural bytes) answers as the byte-by-byte definition
+    does (the reference's structural bytes at their positions, and its length), on
+    JointState inputs that differ from the reference in numbers only, in a name's
+    characters or length, or in a sequence's length."""
+    from phrii_sim_node.io.cdr import Reader
+    from sensor_msgs.msg import JointState
+
+    def joint(names: list[str], effort: list[float], position: list[float] = ()) -> bytes:  # type: ignore[assignment]
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = 17, 5
+        m.header.frame_id = 'hand'
+        m.name, m.effort, m.position = names, effort, list(position)
+        return bytes(serialize_message(m))
+
+    ref = joint(['index_mcp', 'thumb_cmc'], [0.1, 0.2])
+    reader = Reader(ref, 'sensor_msgs/msg/JointState', bagio.typestore().fielddefs)
+    lay_bytes = np.frombuffer(ref, dtype=np.uint8)
+    rng = np.random.default_rng(3)
+    cases = [joint(['index_mcp', 'thumb_cmc'], rng.normal(size=2).tolist()) for _ in range(20)]
+    cases += [
+        joint(['index_mcq', 'thumb_cmc'], [0.1, 0.2]),
+        joint(['index_mcp', 'thumb_cmd'], [0.1, 0.2]),
+        joint(['index_mcp', 'thumb_cm'], [0.1, 0.2, 0.3]),
+        joint(['index_mcp'], [0.1]),
+        joint(['index_mcp', 'thumb_cmc'], [0.1, 0.2], [0.0, 0.0]),
+        joint(['thumb_cmc', 'index_mcp'], [0.1, 0.2]),
+        ref[:-1],
+        ref + b'\0',
+    ]
+    want = {True: 0, False: 0}
+    for data in cases:
+        same = len(data) == len(ref) and bool(
+            (np.frombuffer(data, dtype=np.uint8)[reader._structural_positions] ==
+             lay_bytes[reader._structural_positions]).all()
+        )  # fmt: skip
+        assert reader.same(data) is same
+        want[same] += 1
+    assert want[True] == 20 and want[False] == 8

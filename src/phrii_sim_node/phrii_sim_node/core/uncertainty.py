@@ -497,7 +497,10 @@ class Propagator:
                 self._check_models.append((lo, hi))
         self._departures: tuple[str, ...] = ()
         self._checked = True
-        self._pending: _Check | None = None  # a deferred check under way
+        # a deferred check under way (its operating point until its first part starts it)
+        self._pending: _Check | tuple[Equilibrium, Estimate, float | None] | None = None
+        # the last refresh's forces and flags until its range is taken (_settle)
+        self._box_due: tuple[Forces, tuple[int, ...]] | None = None
         self._sigma = np.array([s.sigma for s in sources.sources])
         # a refresh in one call into the compiled kernel (2D) where every source's model
         # has the nominal one's layout; else the numpy path (any backend)
@@ -594,6 +597,7 @@ class Propagator:
         flags = self._flag_arr
         stale, top, ties = 1, 0, 0
         if self._sens is not None:
+            self._settle()
             stale, top, ties = self._check(f, est, True)
         if stale:
             state = est.state.tolist()
@@ -602,10 +606,21 @@ class Propagator:
             self._state_arr = np.array(state, dtype=np.int64)
             self._start_check(eq, est, dt)
             _, top, ties = self._check(f, est, False)
-            self._box(f.delta.tolist(), f.ut.tolist(), f.fn.tolist(), tuple(flags.tolist()))
+            # the range that reuses these sensitivities is first read by the next input:
+            # taken then, or before (the first part of a deferred check, after this
+            # estimate is published)
+            self._box_due = (f, tuple(flags.tolist()))
         if ties:
             return self._result(*self._flags(f, f.delta.tolist(), est))
         return self._result(tuple(flags.tolist()), False, self._p_sd[top] if self._p_sd else 0.0)
+
+    def _settle(self) -> None:
+        """Take the range of the last refresh (:meth:`_box`) if not yet taken."""
+        due = self._box_due
+        if due is not None:
+            self._box_due = None
+            f, sites = due
+            self._box(f.delta.tolist(), f.ut.tolist(), f.fn.tolist(), sites)
 
     def _check(self, f: Forces, est: Estimate, check: bool) -> tuple[int, int, int]:
         """``kernel.uncertainty_check`` at this input against the last refresh."""
@@ -655,8 +670,8 @@ class Propagator:
         sensitivities are no longer in use."""
         if not self.check:
             return
-        if self.defer_check:
-            self._pending, self._departures, self._checked = self._new_check(eq, est, dt), (), False
+        if self.defer_check:  # the check itself is built by its first part
+            self._pending, self._departures, self._checked = (eq, est, dt), (), False
         else:
             self._run_check(eq, est, dt)
 
@@ -678,6 +693,9 @@ class Propagator:
         if c is None:
             return False
         self._pending = None
+        self._settle()
+        if isinstance(c, tuple):
+            c = self._new_check(*c)
         j = len(c.failed)
         if j < len(self.sources.sources):
             if c.minus is None:

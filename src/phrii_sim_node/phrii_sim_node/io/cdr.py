@@ -300,15 +300,24 @@ class Reader:
         lay = _layout(data, msgtype, fielddefs)
         self.size = len(data)
         self.text = lay.text
-        self._structural = lay.structural
-        self._key = np.frombuffer(data, dtype=np.uint8)[lay.structural].tobytes()
+        # the structural bytes as runs of consecutive positions, each with the reference's
+        # bytes there: a few slice comparisons per message (a JointState of one joint: 3)
+        runs: list[list[int]] = []
+        for at in lay.structural.tolist():
+            if runs and runs[-1][1] == at:
+                runs[-1][1] = at + 1
+            else:
+                runs.append([at, at + 1])
+        self._runs = tuple(slice(a, b) for a, b in runs)
+        self._run_bytes = tuple(data[r] for r in self._runs)
+        self._structural_positions = lay.structural
         self._leaves = {path: (dt, off, count) for path, dt, off, count in lay.leaves}
 
     def same(self, data: bytes) -> bool:
         """``data`` has the reference's layout (length, strings, sequence counts)."""
         if len(data) != self.size:
             return False
-        return bool(np.frombuffer(data, dtype=np.uint8)[self._structural].tobytes() == self._key)
+        return tuple(map(data.__getitem__, self._runs)) == self._run_bytes
 
     def offset(self, path: str, index: int = 0) -> tuple[str, int]:
         """(struct format, byte offset) of the number at ``path`` (``index``: in a sequence),
