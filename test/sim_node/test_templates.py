@@ -180,7 +180,7 @@ def test_reader_same_is_the_layout_of_the_reference() -> None:
     from phrii_sim_node.io.cdr import Reader
     from sensor_msgs.msg import JointState
 
-    def joint(names: list[str], effort: list[float], position: list[float] = ()) -> bytes:  # type: ignore[assignment]
+    def joint(names: list[str], effort: list[float], position: tuple[float, ...] = ()) -> bytes:
         m = JointState()
         m.header.stamp.sec, m.header.stamp.nanosec = 17, 5
         m.header.frame_id = 'hand'
