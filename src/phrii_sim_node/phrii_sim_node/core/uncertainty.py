@@ -665,9 +665,9 @@ class Propagator:
 
     def _start_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
         """At a refresh: the nonlinearity check now, or (``defer_check``) in parts, one
-        source at a time, then the verdict (:meth:`check_step`); until its last part the
-        estimates are not trusted (``check_pending``). A refresh drops a check still under way: its
-        sensitivities are no longer in use."""
+        solve at a time, then the verdict (:meth:`check_step`); until its last part the
+        estimates are not trusted (``check_pending``). A refresh drops a check still under
+        way: its sensitivities are no longer in use."""
         if not self.check:
             return
         if self.defer_check:  # the check itself is built by its first part
