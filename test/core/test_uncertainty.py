@@ -374,6 +374,48 @@ def test_compiled_refresh_and_check_equal_the_numpy_definition(
     assert strided.peak_pressure_std == a.peak_pressure_std
 
 
+def test_a_deferred_refresh_leaves_its_range_for_after_the_publish(
+    calibrated: tuple[Model, un.Sources], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Deferred, the update that refreshes returns before the refresh's range of reuse
+    is taken and before its check is set up: both are done by the check's first part (or
+    by the next update when an input comes first), and every result over a swept sequence
+    is the one of the check run whole at each refresh (each input's stds, flags and
+    reasons)."""
+    model, srcs = calibrated
+    deferred, whole = un.Propagator(model, srcs, defer_check=True), un.Propagator(model, srcs)
+    boxes: list[int] = []
+    take = deferred._box
+
+    def counted(*args: Any) -> None:
+        boxes.append(0)
+        take(*args)
+
+    monkeypatch.setattr(deferred, '_box', counted)
+    eq = solve_steady(model, model.inputs({**PRE, 'mcp_torque': 0.15}))
+    refreshes = 0
+    for i in range(80):
+        u = model.inputs({**PRE, 'mcp_torque': 0.15 + 0.1 * math.sin(2 * math.pi * i / 80)})
+        eq = solve_steady(model, u, guess=eq, history=eq.history, dt=1e-3)
+        e = estimate(model, eq)
+        before, n_box = deferred.sensitivity, len(boxes) + (deferred._box_due is not None)
+        a = deferred.update(eq, e, 1e-3)  # takes the last refresh's range if still due
+        if deferred.sensitivity is not before:
+            refreshes += 1
+            assert len(boxes) == n_box and deferred.check_pending  # not this one's yet
+            if i % 2:  # the check's parts between inputs; else the next input takes the range
+                deferred.check_step()
+                assert len(boxes) == n_box + 1
+                deferred.finish_check()
+                a = deferred.update(eq, e, 1e-3)
+        b = whole.update(eq, e, 1e-3)
+        if a.checked:
+            assert a.untrusted_because == b.untrusted_because
+        np.testing.assert_array_equal(a.site_first_order, b.site_first_order)
+        np.testing.assert_array_equal(stds(a), stds(b))
+    assert refreshes > 5
+
+
 @pytest.fixture(scope='module')
 def noisy(net: Network) -> tuple[Model, un.Sources]:
     """The shipped priors and noise on every input: six sources."""
@@ -383,11 +425,11 @@ def noisy(net: Network) -> tuple[Model, un.Sources]:
 
 
 @pytest.mark.parametrize('torque', [-1.0, 0.8])
-def test_a_deferred_check_runs_one_solve_at_a_time(
+def test_a_deferred_check_runs_one_source_at_a_time(
     noisy: tuple[Model, un.Sources], torque: float, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Deferred, a refresh's three-point check runs in parts (``check_step``): a part per
-    solve, a source's two in turn, then the verdict. Every estimate until the last part says
+    source, its two solves, then the verdict. Every estimate until the last part says
     ``check_pending``, also those solved between the parts, and the verdict then is the one
     the check run whole gives at the refresh's operating point. A refresh during the parts
     drops them; a part that raises drops the check."""
@@ -415,12 +457,12 @@ def test_a_deferred_check_runs_one_solve_at_a_time(
     u2 = model.inputs({**PRE, 'mcp_torque': torque + 1e-5})
     eq2 = solve_steady(model, u2, guess=eq, history=eq.history)
     est2 = estimate(model, eq2)
-    for k in range(2 * n_src + 1):  # a part per solve, then the verdict
+    for k in range(n_src + 1):  # a part per source, then the verdict
         assert prop.check_step()
-        assert len(solves) == min(k + 1, 2 * n_src)
+        assert len(solves) == 2 * min(k + 1, n_src)
         between = prop.update(eq2, est2)
         assert prop.sensitivity is sens  # no refresh: the same check goes on
-        if k < 2 * n_src:
+        if k < n_src:
             assert between.untrusted_because[0] == 'check_pending' and not between.trusted
             assert not between.departures
     assert not prop.check_pending and not prop.check_step()

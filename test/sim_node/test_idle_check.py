@@ -1,6 +1,5 @@
 """The node's deferred uncertainty check (``SimNode._idle``): in parts between inputs
-(one solve each, a source's two in turn, then the verdict), stopped by a torque input
-that waits."""
+(a source's two solves each, then the verdict), stopped by a torque input that waits."""
 
 from __future__ import annotations
 
@@ -71,12 +70,12 @@ def test_the_check_runs_between_inputs_and_gives_the_whole_verdict(
         monkeypatch.setattr(node, '_take_one', take)
         node._on_torque(waiting)  # nothing waits after it: the parts left run
         assert last().untrusted_because[0] == 'check_pending'
-        assert len(parts) == 2 * len(prop.sources.sources) + 1 and not prop.check_pending
+        assert len(parts) == len(prop.sources.sources) + 1 and not prop.check_pending
         node._on_torque(joint_state(node, -0.5))
         done = last()
         assert list(done.untrusted_because) == list(whole.untrusted_because)
         assert not done.uncertainty_trusted
-        assert len(parts) == 2 * len(prop.sources.sources) + 1  # no refresh, no new check
+        assert len(parts) == len(prop.sources.sources) + 1  # no refresh, no new check
     finally:
         if node is not None:
             node.destroy_node()

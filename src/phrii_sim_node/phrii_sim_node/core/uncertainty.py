@@ -402,9 +402,6 @@ class _Check:
     a: FloatArray  # (n_pub, n_src)
     b: FloatArray  # (n_pub, n_src)
     failed: list[bool] = field(default_factory=list)
-    # the next source's published outputs at -CHECK_SIGMAS sd, once that solve ran alone
-    # (a part of a deferred check is one solve)
-    minus: FloatArray | None = None
 
 
 def _same_compiled(a: Model, b: Model) -> bool:
@@ -665,9 +662,9 @@ class Propagator:
 
     def _start_check(self, eq: Equilibrium, est: Estimate, dt: float | None) -> None:
         """At a refresh: the nonlinearity check now, or (``defer_check``) in parts, one
-        solve at a time, then the verdict (:meth:`check_step`); until its last part the
-        estimates are not trusted (``check_pending``). A refresh drops a check still under
-        way: its sensitivities are no longer in use."""
+        source at a time, then the verdict (:meth:`check_step`); until its last part the
+        estimates are not trusted (``check_pending``). A refresh drops a check still
+        under way: its sensitivities are no longer in use."""
         if not self.check:
             return
         if self.defer_check:  # the check itself is built by its first part
@@ -681,11 +678,9 @@ class Propagator:
         return self._pending is not None
 
     def check_step(self) -> bool:
-        """Run the next part of a deferred nonlinearity check: one solve per part, a
-        source's at ``-CHECK_SIGMAS`` sd, then its other one, in source order (a source
-        whose first solve failed has one part), then a last part that gives the verdict
-        (the live node: one part while no input waits, so an input that comes meanwhile
-        waits for one solve at most); True when a part ran. The verdict is the one
+        """Run the next part of a deferred nonlinearity check: one source's two solves per
+        part, in source order, then a last part that gives the verdict (the live node: one
+        part while no input waits); True when a part ran. The verdict is the one
         :meth:`departures` gives at the same operating point, and only the update after
         the last part reports it; a part that raises drops the check (the estimates stay
         ``check_pending`` until the next refresh)."""
@@ -696,18 +691,8 @@ class Propagator:
         self._settle()
         if isinstance(c, tuple):
             c = self._new_check(*c)
-        j = len(c.failed)
-        if j < len(self.sources.sources):
-            if c.minus is None:
-                y = self._solve_at(c, j, -1.0)
-                if y is None:
-                    self._record(c, j, [])
-                else:
-                    c.minus = y
-            else:
-                y = self._solve_at(c, j, 1.0)
-                self._record(c, j, [c.minus] if y is None else [c.minus, y])
-                c.minus = None
+        if len(c.failed) < len(self.sources.sources):
+            self._respond(c, len(c.failed))
             self._pending = c
             return True
         self._departures, self._checked = self._verdict(c.g, c.a, c.b, c.floor, c.failed), True
@@ -808,33 +793,19 @@ class Propagator:
     def _respond(self, c: _Check, j: int) -> None:
         """Source ``j``'s two solves at ``-+CHECK_SIGMAS`` sd: its columns of ``c.a`` and
         ``c.b``, or that it failed (``c.failed`` grows by one)."""
-        ys = []
-        for sign in (-1.0, 1.0):
-            y = self._solve_at(c, j, sign)
-            if y is None:
-                break
-            ys.append(y)
-        self._record(c, j, ys)
-
-    def _solve_at(self, c: _Check, j: int, sign: float) -> FloatArray | None:
-        """The published outputs of source ``j`` at ``sign * CHECK_SIGMAS`` sd, solved from
-        the check's operating point with its history (None: the solve failed)."""
         model, eq, src, h = self.model, c.eq, self.sources.sources[j], CHECK_SIGMAS
         pair = self._check_models[j]
-        m, u = (model, eq.u.copy()) if pair is None else (pair[0 if sign < 0 else 1], eq.u)
-        if pair is None:
-            assert src.input is not None
-            u[model.input_index(src.input)] += sign * h * src.sigma
-        try:
-            e = solve_steady(m, u, guess=eq, history=eq.history, dt=c.dt, fallbacks=False)
-        except (SolverError, InputError):
-            return None
-        return _published(estimate(m, e))
-
-    @staticmethod
-    def _record(c: _Check, j: int, ys: list[FloatArray]) -> None:
-        """Source ``j``'s responses from its solves ``ys`` (fewer than two: it failed)."""
-        h = CHECK_SIGMAS
+        ys = []
+        for k, sign in enumerate((-1.0, 1.0)):
+            m, u = (model, eq.u.copy()) if pair is None else (pair[k], eq.u)
+            if pair is None:
+                assert src.input is not None
+                u[model.input_index(src.input)] += sign * h * src.sigma
+            try:
+                e = solve_steady(m, u, guess=eq, history=eq.history, dt=c.dt, fallbacks=False)
+            except (SolverError, InputError):
+                break
+            ys.append(_published(estimate(m, e)))
         c.failed.append(len(ys) < 2)
         if len(ys) == 2:
             c.a[:, j] = (ys[1] - ys[0]) / (2.0 * h)

@@ -17,9 +17,8 @@ bytes of a template filled in place); ``phrii/pressure_map`` and
 input, the same problem at most every ``PROBLEM_PERIOD``. An estimate that refreshed
 the uncertainty's sensitivities is published with ``uncertainty_trusted`` false
 (``untrusted_because``: ``check_pending``), and so is each estimate after it until the
-nonlinearity check of those sensitivities has run: in parts (one solve each, a source's
-two in turn, then the verdict), one whenever no torque input is waiting
-(:meth:`SimNode._idle`).
+nonlinearity check of those sensitivities has run: in parts (a source's two solves each,
+then the verdict), one whenever no torque input is waiting (:meth:`SimNode._idle`).
 ``untrusted_because`` is the last field of both estimate messages, so an untrusted
 estimate is its template's bytes with that field's strings appended
 (:meth:`Template.data_with`).
@@ -486,7 +485,7 @@ class SimNode(Node):
 
     def _idle(self) -> bytes | None:
         """While no torque input waits: the parts of a deferred uncertainty check, one at a
-        time (``Propagator.check_step``: one solve, or the verdict), so that
+        time (``Propagator.check_step``: a source's two solves, or the verdict), so that
         an input that comes meanwhile waits for one part at most. Returns that input
         (None: the check is done, or there is none). Under a lockstep replay
         (``ack_inputs``) the parts all run at once, as an input there is published only
