@@ -374,6 +374,48 @@ def test_compiled_refresh_and_check_equal_the_numpy_definition(
     assert strided.peak_pressure_std == a.peak_pressure_std
 
 
+def test_a_deferred_refresh_leaves_its_range_for_after_the_publish(
+    calibrated: tuple[Model, un.Sources], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Deferred, the update that refreshes returns before the refresh's range of reuse
+    is taken and before its check is set up: both are done by the check's first part (or
+    by the next update when an input comes first), and every result over a swept sequence
+    is the one of the check run whole at each refresh (each input's stds, flags and
+    reasons)."""
+    model, srcs = calibrated
+    deferred, whole = un.Propagator(model, srcs, defer_check=True), un.Propagator(model, srcs)
+    boxes: list[int] = []
+    take = deferred._box
+
+    def counted(*args: Any) -> None:
+        boxes.append(0)
+        take(*args)
+
+    monkeypatch.setattr(deferred, '_box', counted)
+    eq = solve_steady(model, model.inputs({**PRE, 'mcp_torque': 0.15}))
+    refreshes = 0
+    for i in range(80):
+        u = model.inputs({**PRE, 'mcp_torque': 0.15 + 0.1 * math.sin(2 * math.pi * i / 80)})
+        eq = solve_steady(model, u, guess=eq, history=eq.history, dt=1e-3)
+        e = estimate(model, eq)
+        before, n_box = deferred.sensitivity, len(boxes) + (deferred._box_due is not None)
+        a = deferred.update(eq, e, 1e-3)  # takes the last refresh's range if still due
+        if deferred.sensitivity is not before:
+            refreshes += 1
+            assert len(boxes) == n_box and deferred.check_pending  # not this one's yet
+            if i % 2:  # the check's parts between inputs; else the next input takes the range
+                deferred.check_step()
+                assert len(boxes) == n_box + 1
+                deferred.finish_check()
+                a = deferred.update(eq, e, 1e-3)
+        b = whole.update(eq, e, 1e-3)
+        if a.checked:
+            assert a.untrusted_because == b.untrusted_because
+        np.testing.assert_array_equal(a.site_first_order, b.site_first_order)
+        np.testing.assert_array_equal(stds(a), stds(b))
+    assert refreshes > 5
+
+
 @pytest.fixture(scope='module')
 def noisy(net: Network) -> tuple[Model, un.Sources]:
     """The shipped priors and noise on every input: six sources."""
