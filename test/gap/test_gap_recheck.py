@@ -26,10 +26,9 @@ def test_a_name_the_anatomys_measurement_error_undoes_is_withdrawn(tmp_path: Pat
     assert rep['outcome'] == 'model_form_error' and rep['selected'] == []
     assert rep['anatomy']['withdrawn'] == ['tissue_strain_stiffening']
     (stiff,) = [c for c in rep['candidates'] if c['effect'] == 'tissue_strain_stiffening']
-    # judged by the evidence alone: the draw's baseline explains what stiffening did
     assert stiff['not_named_because'] == [
         'not named with the anatomy off by its error (draw 1): it no longer clears the '
-        'evidence gate'
+        'evidence and share gates'
     ]
     assert rep['rounds'][0]['note'].startswith('tissue_strain_stiffening withdrawn: ')
     assert not (tmp_path / 'out' / 'augmented_model.yaml').exists()

@@ -1053,8 +1053,6 @@ def sensitivity(
 
 
 WIDER = 'with wider priors'  # how the widened-prior recheck names itself
-#: what a recheck judges, by whether it judges the share
-GATES = {True: 'evidence and share gates', False: 'evidence gate'}
 ANATOMY_DRAWS = 2  # draws of the anatomy's measurement error in its sensitivity check
 ANATOMY_SEED = 20261217
 
@@ -1067,7 +1065,7 @@ def anatomy_sensitivity(
     the network before personalising), judged as :func:`sensitivity` judges: would the
     outcome change if the anatomy were off by its error?"""
     draws = [
-        recheck(variant, sessions, res, opts, 1.0, anatomy_draw(k), share=False)
+        recheck(variant, sessions, res, opts, 1.0, anatomy_draw(k))
         for k, variant in enumerate(anatomy_variants(net, anat))
     ]
     changes = [c for d in draws for c in d['changes']]
@@ -1133,8 +1131,8 @@ def fragile_names(
     for check, what in checks:
         for e, v in check.get('effects', {}).items():
             if e in res.selected and not v['still_qualifies'] and e not in out:
-                gates = GATES[what == WIDER]
-                out[e] = (f'not named {what}: it no longer clears the {gates}', what)
+                why = f'not named {what}: it no longer clears the evidence and share gates'
+                out[e] = (why, what)
     return out
 
 
@@ -1160,24 +1158,16 @@ def withdraw(res: Result, effect: str, why: str, what: str = '') -> Result:
 
 
 def recheck(
-    net: Network,
-    sessions: list[Session],
-    res: Result,
-    opts: Options,
-    widen: float,
-    what: str,
-    share: bool = True,
+    net: Network, sessions: list[Session], res: Result, opts: Options, widen: float, what: str
 ) -> dict[str, Any]:
     """The baseline and the leading candidates refitted on ``net`` (the analysed network or
     a variant of it) with the priors' ranges stretched by ``widen``, judged by the same
-    evidence and (``share``) share gates; ``what`` names the variant in the changes it
-    reports.
+    evidence and share gates; ``what`` names the variant in the changes it reports.
 
-    An anatomy draw is judged by the evidence alone: the draw is the measured anatomy off
-    by one more draw of its error, so it misfits by that error too, which no effect is to
-    explain; the question is whether the draw's baseline explains away what the effect
-    explained. Judged by the share as well, the draws withdrew six right names on the
-    suites 12100-17955 of other hands and no wrong one.
+    An anatomy draw is judged by the share too, though the draw misfits by its own error:
+    judged by the evidence alone, a null of another hand (19902) got stiffening named
+    after two proposed sessions (share 0.63; 0.35 on the second draw), where the share
+    had withdrawn six right first names and no wrong one on the suites 12100-17955.
 
     A prior an effect replaces (:data:`fit.REPLACES`: the strap's stiffness, for strap
     elasticity) keeps its range in that effect's widened baseline: widened, it would be
@@ -1217,18 +1207,17 @@ def recheck(
             ref_w = base_w
         dbic = f.bic - ref_w.bic
         ev = disc.tempered_evidence(ref_w, f)
-        shared = disc.share_of_misfit(ref_w, f)
+        share = disc.share_of_misfit(ref_w, f)
         part = (first.share_disc, first.heldout_evidence_disc) if first else (0.0, 0.0)
-        gates = not share or not fit_misfits(f) or share_ok(shared, *part)
-        still = bool(ev > BIC_MARGIN and gates)
+        still = bool(ev > BIC_MARGIN and (not fit_misfits(f) or share_ok(share, *part)))
         out['effects'][e] = {
             'delta_bic': dbic,
             'tempered_evidence': ev,
-            'share_of_misfit': shared,
+            'share_of_misfit': share,
             'still_qualifies': still,
         }
         if e in res.selected and not still:
-            changes.append(f'{what} {e} no longer clears the {GATES[share]}')
+            changes.append(f'{what} {e} no longer clears the evidence and share gates')
         if e in res.selected:
             prefix = effects
     out['outcome_changes'] = bool(changes)
