@@ -6,6 +6,7 @@ two sessions analysed together decide."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,26 @@ def test_nothing_leads_proposes_the_session_that_would_show_the_catalogue() -> N
     names = [t['name'] for t in ne['explanation_tests']]
     assert names == [*catalogue.names(), ex.NULL]
     assert ne['predictions'] and ex.NULL in ne['predictions'][0]['predicted_change']
+
+
+def test_with_no_power_the_exploring_session_is_the_most_telling_one() -> None:
+    """At a noise where no effect is shown by the target, the exploring session is the
+    menu protocol, repeated the most, whose effects differ most from the current model."""
+    net = load_network(default_model_config())
+    bag = Path(__file__).resolve().parents[2] / 'bags' / 'gap' / 'stiffening_session'
+    (s,) = cli.load_sessions(net, [str(bag)])
+    base = fit_variant(net, [s], (), {}, None, 12)
+    res = Result(base, base, [], [], [], 0.0, outcome='model_form_error')
+    loud = [replace(s, points=replace(s.points, noise_raw=200.0 * s.points.noise_raw))]
+    ne = ex.explore(net, loud, res).summary
+    alts = ne['alternatives']
+    assert all(a['effects_shown'] == 0 for a in alts)
+    totals = [
+        sum(min(v, ex.TARGET_CHI2) for v in a['effect_separation_chi2'].values()) for a in alts
+    ]
+    assert totals == sorted(totals, reverse=True)  # the most telling first
+    if max(max(a['effect_separation_chi2'].values()) for a in alts) >= ex.BIC_MARGIN:
+        assert ne['repeats'] == int(ex.MAX_SESSION_S // (ne['duration_s'] / ne['repeats']))
 
 
 def test_repeated_protocol() -> None:

@@ -532,7 +532,8 @@ def explore(net: Network, sessions: list[Session], res: Result) -> Proposal:
     scored = []
     for desc, prot, s, preds in safe:
         refit = refit_of(net, base, s, preds[-1])
-        # the fewest repeats that show the most effects within MAX_SESSION_S
+        # the fewest repeats that show the most effects within MAX_SESSION_S; the most
+        # repeats when none shows an effect by the target
         best: tuple[int, int, dict[str, float]] = (-1, 0, {})
         for times in range(1, max(int(MAX_SESSION_S // prot.duration), 1) + 1):
             seps = {
@@ -540,14 +541,16 @@ def explore(net: Network, sessions: list[Session], res: Result) -> Proposal:
                 for e, p in zip(effects, preds[:-1], strict=True)
             }
             count = sum(v >= TARGET_CHI2 for v in seps.values())
-            if count > best[0]:
+            if count > best[0] or count == 0:
                 best = (count, times, seps)
             if count == len(effects):
                 break
         n, times, seps = best
         total = sum(min(v, TARGET_CHI2) for v in seps.values())
         scored.append((n, times * prot.duration, total, desc, prot, times, seps))
-    scored.sort(key=lambda x: (-x[0], x[1], -x[2]))
+    # the most effects shown; of equals the shorter, then the larger total; when none is
+    # shown by the target, the larger total
+    scored.sort(key=lambda x: (-x[0], x[1] if x[0] else 0.0, -x[2]))
     base_summary: dict[str, Any] = {
         'mode': 'explore',
         'explanations': every,
