@@ -38,9 +38,11 @@ from .fit import (
     build_model,
     calibrate,
     design_of,
+    fd_step,
     fit,
     gn_step,
     prior_params,
+    room,
 )
 from .runner import TURN_LIMIT_RAD, Runner, turned_over
 from .synth import measured_anatomy
@@ -301,8 +303,7 @@ def param_jacobian(net: Network, f: Fit, s: Session, pred: FloatArray) -> FloatA
     cols = []
     for j, q in enumerate(f.params):
         x = f.x.copy()
-        h = 1e-4 * max(1.0, abs(float(x[j])))
-        h = -h if x[j] + h > q.to_x(q.upper) else h
+        h = fd_step(q, float(x[j]))
         x[j] += h
         values = {p.name: p.from_x(float(v)) for p, v in zip(f.params, x, strict=True)}
         try:
@@ -341,8 +342,7 @@ class Refit:
 
 
 def refit_of(net: Network, f: Fit, s: Session, pred: FloatArray) -> Refit:
-    lo = np.array([q.to_x(q.lower) for q in f.params]) - f.x[: len(f.params)]
-    hi = np.array([q.to_x(q.upper) for q in f.params]) - f.x[: len(f.params)]
+    lo, hi = room(f)
     # a parameter at its bound may not move past it (a tiny open interval for the solver)
     lo, hi = np.minimum(lo, -1e-12), np.maximum(hi, 1e-12)
     return Refit(param_jacobian(net, f, s, pred), information(f), lo, hi)
@@ -504,6 +504,14 @@ def unexplained(given: Collection[str]) -> str:
     )
 
 
+def rejected_if(name: str) -> str:
+    """What would reject the explanation ``name`` after its proposed session."""
+    return (
+        'the measured change in its telling step lies beyond 3 standard errors '
+        f"of {name}'s prediction, or the joint analysis names another effect"
+    )
+
+
 def ordinary(net: Network, base: Fit, effect: str) -> Ordinary:
     """The current fit ``base`` with ``effect`` on at an ordinary magnitude: the centre
     of :data:`catalogue.SYNTH_RANGES` (geometric for a parameter fitted in log), the
@@ -586,10 +594,7 @@ def explore(net: Network, sessions: list[Session], res: Result) -> Proposal:
             'params': {k.split('.', 1)[1]: x for k, x in v.values.items() if k.startswith(e + '.')},
             'telling_segment': _telling(rows, e),
             'confirmed_if': f'the sessions analysed together name {e}',
-            'rejected_if': (
-                'the measured change in its telling step lies beyond 3 standard errors '
-                f"of {e}'s prediction, or the joint analysis names another effect"
-            ),
+            'rejected_if': rejected_if(e),
         }
         for e, v in zip(effects, variants[:-1], strict=True)
     ]
@@ -674,14 +679,14 @@ def next_session(
         )
     # the baseline of the recheck that withdrew a leading name: a rival explanation
     others = [
-        (f'the baseline {what}', e, *rechecked[what])
+        (f'the baseline {what}', e, what, *rechecked[what])
         for e, what in res.withdrawn
         if e in names and rechecked and what in rechecked
     ]
-    withdrawn_by = {alt: e for alt, e, *_ in others}
+    withdrawn_by = {alt: (e, what) for alt, e, what, *_ in others}
     every = [*names, *(o[0] for o in others), NULL]
-    fits = [*(c.fit for c in lead), *(o[3] for o in others), res.baseline]
-    nets = [*(net for _ in lead), *(o[2] for o in others), net]
+    fits = [*(c.fit for c in lead), *(o[4] for o in others), res.baseline]
+    nets = [*(net for _ in lead), *(o[3] for o in others), net]
     scored = []
     safe, unsafe = safe_menu(net, sessions, every, fits, nets)
     for desc, prot, s, preds in safe:
@@ -693,7 +698,7 @@ def next_session(
             if min(pairs.values()) >= TARGET_CHI2:
                 break
         worst = min(pairs.values())
-        scored.append((worst, worst / (times * prot.duration), desc, prot, times, pairs))
+        scored.append((worst, desc, prot, times, pairs))
     base = {
         'explanations': every,
         'not_proposed': unsafe,
@@ -704,12 +709,12 @@ def next_session(
     }
     alternatives = [
         {'description': d, 'separation_chi2': w, 'repeats': n, 'duration_s': n * p.duration}
-        for w, _, d, p, n, *_ in sorted(scored, key=lambda x: -x[0])
+        for w, d, p, n, _ in sorted(scored, key=lambda x: -x[0])
     ]
     # the most separating session within the cap; of equals, the shorter
-    scored.sort(key=lambda x: (-min(x[0], TARGET_CHI2), x[4] * x[3].duration))
+    scored.sort(key=lambda x: (-min(x[0], TARGET_CHI2), x[3] * x[2].duration))
     if not scored or scored[0][0] < BIC_MARGIN:
-        best = f' (best: {scored[0][2]}, {scored[0][0]:.1f})' if scored else ''
+        best = f' (best: {scored[0][1]}, {scored[0][0]:.1f})' if scored else ''
         return Proposal(
             None,
             {
@@ -720,7 +725,7 @@ def next_session(
                 'alternatives': alternatives,
             },
         )
-    sep, _, desc, one, times, pairs = scored[0]
+    sep, desc, one, times, pairs = scored[0]
     prot = repeated(one, times)
     s = design_points(net, prot, *noise_and_rate(sessions))
     preds = [_predict(n, f, s) for n, f in zip(nets, fits, strict=True)]
@@ -731,9 +736,9 @@ def next_session(
     tests = []
     for e, f in zip(every, fits, strict=True):
         if e in withdrawn_by:
-            what = e.removeprefix('the baseline ')
-            confirmed = f'the sessions analysed together still do not name {withdrawn_by[e]} {what}'
-            rejected = f'the joint analysis names {withdrawn_by[e]} {what} too'
+            effect, what = withdrawn_by[e]
+            confirmed = f'the sessions analysed together still do not name {effect} {what}'
+            rejected = f'the joint analysis names {effect} {what} too'
         else:
             confirmed = (
                 f'the sessions analysed together name {e}'
@@ -741,10 +746,7 @@ def next_session(
                 else 'the sessions analysed together still name no effect, each '
                 'candidate explaining as little of the new session as of the first'
             )
-            rejected = (
-                'the measured change in its telling step lies beyond 3 standard errors '
-                f"of {e}'s prediction, or the joint analysis names another effect"
-            )
+            rejected = rejected_if(e)
         tests.append(
             {
                 'name': e,

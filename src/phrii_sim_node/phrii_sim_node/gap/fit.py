@@ -260,6 +260,21 @@ def fit(
     return finish(obj, x0, np.zeros((0, 0)))
 
 
+def fd_step(p: Param, x: float) -> float:
+    """The forward-difference step of parameter ``p`` at ``x`` (transformed): relative,
+    and backwards where a step forwards would cross the upper bound."""
+    h = 1e-4 * max(1.0, abs(x))
+    return -h if x + h > p.to_x(p.upper) else h
+
+
+def room(f: Fit) -> tuple[FloatArray, FloatArray]:
+    """How far ``f``'s fitted parameters may move (transformed) before their bounds."""
+    npar = len(f.params)
+    lo = np.array([q.to_x(q.lower) for q in f.params]) - f.x[:npar]
+    hi = np.array([q.to_x(q.upper) for q in f.params]) - f.x[:npar]
+    return lo, hi
+
+
 def finish(obj: Objective, x: FloatArray, jac_x: FloatArray | None = None) -> Fit:
     """Residuals, Jacobian (forward differences unless given) and predictions at ``x``."""
     z = obj(x)
@@ -290,8 +305,7 @@ def finish(obj: Objective, x: FloatArray, jac_x: FloatArray | None = None) -> Fi
         cols = list(jac_x.T)
     else:
         for j, p in enumerate(obj.params):
-            h = 1e-4 * max(1.0, abs(float(x[j])))
-            h = -h if x[j] + h > p.to_x(p.upper) else h
+            h = fd_step(p, float(x[j]))
             xp = x.copy()
             xp[j] += h
             cols.append((obj(xp) - z) / h)
@@ -361,8 +375,7 @@ def gn_step(
         a, b = np.vstack([a, prior]), np.concatenate([b, np.zeros(n_prior)])
     d, *_ = np.linalg.lstsq(a, -b, rcond=None)
     npar = len(f.params)
-    lo = np.array([q.to_x(q.lower) for q in f.params]) - f.x[:npar]
-    hi = np.array([q.to_x(q.upper) for q in f.params]) - f.x[:npar]
+    lo, hi = room(f)
     if npar == 0 or (np.all(d[:npar] >= lo) and np.all(d[:npar] <= hi)):
         return np.asarray(d)
     # the free columns projected out (QR), the box problem is the parameters' alone:
